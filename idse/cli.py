@@ -1,0 +1,44 @@
+"""The ``idse`` console command: dispatches to one module per subcommand in ``idse.commands``."""
+
+import argparse
+import importlib
+import sys
+
+from idse.errors import IdseError
+
+COMMAND_MODULES = ("model", "design", "plan", "tune", "simulate", "case_study")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="idse", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name in COMMAND_MODULES:
+        try:
+            module = importlib.import_module(f"idse.commands.{name}")
+        except ModuleNotFoundError as e:
+            if e.name == f"idse.commands.{name}":
+                continue
+            raise
+        p = sub.add_parser(module.NAME, help=module.HELP, description=module.HELP)
+        module.add_arguments(p)
+        p.set_defaults(_run=module.run)
+    return parser
+
+
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args._run(args) or 0)
+    except IdseError as e:
+        print(f"idse {args.command}: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"idse {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

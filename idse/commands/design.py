@@ -1,0 +1,31 @@
+"""``idse design``: the design report of paper section 2.2."""
+
+import argparse
+import json
+
+from models.configurations import load_parameters
+from models.design import PAPER_COM_OFFSET_M, design_report, format_report
+
+NAME = "design"
+HELP = "report mass ratios, CoM offset and base/end-effector motion radii (paper section 2.2), and ballast"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", default="spatial6", help="named configuration (see 'idse model list')")
+    p.add_argument("--params", help="YAML parameter file overriding the configuration's parameters")
+    p.add_argument("--json", action="store_true", help="print the report as JSON")
+    p.add_argument("--target-radius", type=float, default=PAPER_COM_OFFSET_M,
+                   help="base-motion radius in m the ballast design aims at (default: the paper's 0.114)")
+    p.add_argument("--ballast-link", default="link6", help="link that carries the ballast (default link6)")
+    p.add_argument("--ballast-position", type=float, default=1.0,
+                   help="ballast position along the link, 0 proximal to 1 distal (default 1)")
+
+
+def run(args: argparse.Namespace) -> int:
+    params = load_parameters(args.config, args.params)
+    report = design_report(params, args.target_radius, args.ballast_link, args.ballast_position)
+    if args.json:
+        print(json.dumps({"config": args.config, **report.as_dict()}, indent=2))
+    else:
+        print(format_report(report, args.config))
+    return 0

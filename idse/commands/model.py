@@ -1,0 +1,41 @@
+"""``idse model``: list the named configurations and export a configuration's model file."""
+
+import argparse
+from pathlib import Path
+
+from idse.errors import IdseError
+from idse.fileio import atomic_write_text
+from models.arm_sdf import arm_sdf
+from models.configurations import CONFIGURATIONS, active_joint_names, load_parameters
+
+NAME = "model"
+HELP = "list configurations or export a configuration's model as SDFormat"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    sub = p.add_subparsers(dest="model_command", required=True, metavar="ACTION")
+    sub.add_parser("list", help="list the named configurations")
+    e = sub.add_parser("export", help="write the model of a configuration as an .sdf file that Parser loads")
+    e.add_argument("--config", default="spatial6", help="named configuration")
+    e.add_argument("--params", help="YAML parameter file overriding the configuration's parameters")
+    e.add_argument("--out", required=True, help="output .sdf file")
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.model_command == "list":
+        for name, (text, _) in CONFIGURATIONS.items():
+            joints = ", ".join(active_joint_names(load_parameters(name)))
+            print(f"{name:12s} {text}\n{'':12s} active: {joints}")
+        return 0
+    params = load_parameters(args.config, args.params)
+    out = Path(args.out)
+    if out.suffix != ".sdf":
+        raise IdseError(f"--out: the model file must end in .sdf, got '{out}'")
+    if not out.parent.is_dir():
+        raise IdseError(f"--out: folder '{out.parent}' does not exist")
+    try:
+        atomic_write_text(out, arm_sdf(params))
+    except OSError as e:
+        raise IdseError(f"--out: cannot write '{out}' ({e.strerror})") from None
+    print(f"wrote {out} ({args.config}: {3 + len(active_joint_names(params))} degrees of freedom)")
+    return 0

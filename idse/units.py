@@ -1,0 +1,26 @@
+"""Unit conversions, in one place. SI inside; these are used only at the edges (reports, hardware, sensors)."""
+
+import math
+
+DEG_PER_RAD = 180.0 / math.pi
+RPM_TO_RAD_S = 2.0 * math.pi / 60.0
+STANDARD_GRAVITY = 9.80665
+"""m/s^2 per g (CGPM 1901), used to express accelerometer readings in g."""
+
+
+def deg(rad: float):
+    """Radians to degrees (works on numpy arrays too)."""
+    return rad * DEG_PER_RAD
+
+
+def rad(degrees: float):
+    """Degrees to radians (works on numpy arrays too)."""
+    return degrees / DEG_PER_RAD
+
+
+def rpm_to_rad_s(rpm: float):
+    return rpm * RPM_TO_RAD_S
+
+
+def rad_s_to_rpm(w: float):
+    return w / RPM_TO_RAD_S

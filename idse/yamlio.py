@@ -1,0 +1,107 @@
+"""Typed YAML in and out (pydrake ``yaml_load_typed``), with errors that name the bad field.
+
+Schemas are dataclasses; modules that define them must not use ``from __future__ import annotations``
+(pydrake reads the real field types).
+"""
+
+import dataclasses
+import types
+import typing
+from pathlib import Path
+from typing import Any, TypeVar
+
+import yaml
+from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
+
+from idse.errors import IdseError
+
+T = TypeVar("T")
+
+
+def _check(data: Any, schema: Any, path: str) -> None:
+    """Walk parsed YAML against a dataclass schema and raise IdseError at the first unknown key or bad type."""
+    origin = typing.get_origin(schema)
+    if dataclasses.is_dataclass(schema):
+        if not isinstance(data, dict):
+            raise IdseError(f"{path or 'root'}: expected a mapping, got {type(data).__name__}")
+        fields = {f.name: f for f in dataclasses.fields(schema)}
+        hints = typing.get_type_hints(schema)
+        for key, value in data.items():
+            where = f"{path}.{key}" if path else str(key)
+            if key not in fields:
+                raise IdseError(f"{where}: unknown key (known: {', '.join(fields)})")
+            _check(value, hints[key], where)
+    elif origin in (list, typing.List):
+        if not isinstance(data, list):
+            raise IdseError(f"{path}: expected a list, got {type(data).__name__}")
+        (item,) = typing.get_args(schema)
+        for i, value in enumerate(data):
+            _check(value, item, f"{path}[{i}]")
+    elif origin in (dict, typing.Dict):
+        if not isinstance(data, dict):
+            raise IdseError(f"{path}: expected a mapping, got {type(data).__name__}")
+        _, item = typing.get_args(schema)
+        for key, value in data.items():
+            _check(value, item, f"{path}.{key}")
+    elif origin in (typing.Union, types.UnionType):
+        args = [a for a in typing.get_args(schema) if a is not type(None)]
+        if data is None:
+            return
+        errors = []
+        for arg in args:
+            try:
+                _check(data, arg, path)
+                return
+            except IdseError as e:
+                errors.append(str(e))
+        raise IdseError(errors[0])
+    elif schema is float:
+        if isinstance(data, bool) or not isinstance(data, (int, float)):
+            raise IdseError(f"{path}: expected a number, got {data!r}")
+    elif schema is int:
+        if isinstance(data, bool) or not isinstance(data, int):
+            raise IdseError(f"{path}: expected an integer, got {data!r}")
+    elif schema is bool:
+        if not isinstance(data, bool):
+            raise IdseError(f"{path}: expected true or false, got {data!r}")
+    elif schema is str:
+        if not isinstance(data, str):
+            raise IdseError(f"{path}: expected a string, got {data!r}")
+
+
+def parse_yaml_text(text: str, source: str) -> Any:
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        problem = getattr(e, "problem", None) or "malformed YAML"
+        raise IdseError(f"{source}: malformed YAML{where}: {problem}") from None
+
+
+def loads_typed(text: str, schema: type[T], defaults: T | None = None, source: str = "yaml") -> T:
+    """Load YAML text into ``schema`` (starting from ``defaults``), naming the field on any error."""
+    data = parse_yaml_text(text, source)
+    if data is None:
+        data = {}
+    _check(data, schema, "")
+    try:
+        return yaml_load_typed(
+            schema=schema, data=yaml.safe_dump(data), defaults=defaults if defaults is not None else schema()
+        )
+    except (RuntimeError, ValueError, TypeError) as e:
+        raise IdseError(f"{source}: {str(e).splitlines()[0]}") from None
+
+
+def load_typed(path: Path, schema: type[T], defaults: T | None = None) -> T:
+    """Load a YAML file into ``schema``; a missing or unreadable file is a one-line IdseError."""
+    try:
+        text = Path(path).read_text()
+    except OSError as e:
+        raise IdseError(f"{path}: cannot read ({e.strerror})") from None
+    return loads_typed(text, schema, defaults, source=str(path))
+
+
+def dump_typed(obj: Any) -> str:
+    """YAML text of a dataclass instance that ``load_typed`` reads back to an equal object."""
+    return yaml_dump_typed(obj)

@@ -1,0 +1,283 @@
+"""Every physical constant of the free-base arm and its instrumentation, with its source.
+
+This is the one home for physical values. Table 1 of Zhong & Emami gives link lengths and masses only; every
+other value is an assumption, marked ASSUMED with its reason. Users override any field from YAML (loaded with
+pydrake's ``yaml_load_typed`` against these dataclasses); SI units throughout.
+"""
+
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+
+JOINT_NAMES: tuple[str, ...] = ("joint1", "joint2", "joint3", "joint4", "joint5", "joint6")
+LINK_NAMES: tuple[str, ...] = ("link1", "link2", "link3", "link4", "link5", "link6")
+
+
+@dataclass
+class LinkParameters:
+    """One arm link: the girder plus the servo housing that drives it (the joint at its proximal end)."""
+
+    length: float = 0.1
+    """m; Table 1."""
+    mass: float = 0.3
+    """kg; Table 1."""
+    com_fraction: float = 0.5
+    """CoM position along the link as a fraction of its length. ASSUMED 0.5: the servo housing at the
+    proximal joint and the next servo's adapter at the distal end make the girder roughly symmetric."""
+    width: float = 0.045
+    """m; square cross-section used for inertia and visuals. ASSUMED: MX-64T housing is 40.2 x 41 mm
+    (ROBOTIS e-manual), aluminium casing adds a few mm."""
+
+
+@dataclass
+class JointParameters:
+    """One revolute joint: its limits, the servo that drives it and its passive friction."""
+
+    lower_limit: float = -math.radians(150.0)
+    """rad. ASSUMED from cable routing and self-collision; the MX encoder itself spans 360 deg."""
+    upper_limit: float = math.radians(150.0)
+    """rad; see lower_limit."""
+    servo: str = "MX-64T"
+    """Key into ``ServoCatalog``; ASSUMED per joint (the paper only says MX-T series)."""
+    viscous_friction: float = 0.0
+    """N m s/rad at the joint, on top of the motor's back-EMF damping. ASSUMED 0 (not measured)."""
+
+
+@dataclass
+class Ballast:
+    """An added mass clamped on a girder, as the paper's section 2.2 describes."""
+
+    link: str = "link6"
+    """Which link carries it."""
+    mass: float = 0.0
+    """kg."""
+    position: float = 1.0
+    """Position along the link as a fraction of its length (0 proximal joint, 1 distal end)."""
+
+
+@dataclass
+class LockedJoint:
+    """A joint that is mechanically locked (welded in the model) at a fixed angle."""
+
+    name: str = "joint2"
+    angle: float = 0.0
+    """rad."""
+
+
+@dataclass
+class BaseParameters:
+    """The circular stainless-steel chassis with the central air tank, battery and electronics."""
+
+    mass: float = 8.4
+    """kg; Table 1 (m_0)."""
+    radius: float = 0.20
+    """m. ASSUMED: Fig. 4 shows a chassis of about 40 cm across carrying three air bearings."""
+    height: float = 0.30
+    """m, table surface to the top of the air tank where joint 1 sits. ASSUMED from Fig. 1 proportions."""
+    com_height: float = 0.10
+    """m above the table. ASSUMED: steel chassis and battery are low, the tank is above them."""
+    inertia_zz: float = 0.168
+    """kg m^2 about the vertical axis through the base CoM. ASSUMED uniform disc 1/2 m r^2 (8.4 kg, 0.20 m):
+    a heavier rim from the chassis ring and a lighter central tank roughly cancel."""
+    inertia_xx: float = 0.147
+    """kg m^2 about a horizontal axis through the CoM. ASSUMED solid cylinder m (3 r^2 + h^2) / 12 with
+    h = 0.30 m; it only matters for reaction torques the air bearings carry."""
+    mark_radius: float = 0.04
+    """m, the dark-green visual mark on top of the base (paper section 2.4). ASSUMED size."""
+
+
+@dataclass
+class TableParameters:
+    """The 2 x 2 m glass air-bearing table (paper section 2.1)."""
+
+    size_x: float = 2.0
+    size_y: float = 2.0
+    """m; paper section 2.1."""
+    thickness: float = 0.02
+    """m; visual only. ASSUMED."""
+
+
+@dataclass
+class ArmParameters:
+    """The whole free-base manipulator: base, six links, joints, ballast and locked joints."""
+
+    base: BaseParameters = field(default_factory=BaseParameters)
+    table: TableParameters = field(default_factory=TableParameters)
+    links: list[LinkParameters] = field(
+        default_factory=lambda: [
+            LinkParameters(length=0.058, mass=0.374),
+            LinkParameters(length=0.307, mass=0.504),
+            LinkParameters(length=0.152, mass=0.412),
+            LinkParameters(length=0.135, mass=0.341),
+            LinkParameters(length=0.079, mass=0.161),
+            LinkParameters(length=0.142, mass=0.342),
+        ]
+    )
+    """Table 1, links 1..6. Link 1 is the vertical turn-table riser from joint 1 to joint 2: the paper's
+    81.5 cm reach (70.1 + 11.4 cm) equals l2 + ... + l6, so link 1 adds no horizontal reach."""
+    joints: list[JointParameters] = field(
+        default_factory=lambda: [
+            JointParameters(math.radians(-170), math.radians(170), "MX-106T"),
+            JointParameters(math.radians(-90), math.radians(90), "MX-106T"),
+            JointParameters(math.radians(-150), math.radians(150), "MX-64T"),
+            JointParameters(math.radians(-180), math.radians(180), "MX-64T"),
+            JointParameters(math.radians(-120), math.radians(120), "MX-64T"),
+            JointParameters(math.radians(-180), math.radians(180), "MX-64T"),
+        ]
+    )
+    """Joint 1 turns the whole arm and joint 2 lifts it against gravity: ASSUMED MX-106T for both, MX-64T
+    elsewhere (all three offer torque mode, which the model-based scheme needs)."""
+    ballast: list[Ballast] = field(default_factory=list)
+    locked: list[LockedJoint] = field(default_factory=list)
+
+
+@dataclass
+class ServoParameters:
+    """A Dynamixel MX-T servo at 12 V: DC motor, gearbox and the firmware's limits.
+
+    Datasheet values (ROBOTIS e-manual, MX-64T / MX-106T / MX-28T "Specifications", 12 V): stall torque,
+    stall current, no-load speed, gear ratio. The motor constants follow from them with the ideal DC-motor
+    relations: R = V / I_stall, Ke = V / (N w_nl) (no-load current neglected), Kt = Ke in SI, and the gearbox
+    efficiency eta = tau_stall / (N Kt I_stall).
+    """
+
+    model_number: int = 310
+    """Control-table address 0 value (MX-28 = 29, MX-64 = 310, MX-106 = 320); ROBOTIS e-manual."""
+    supply_voltage: float = 12.0
+    """V; recommended operating voltage, ROBOTIS e-manual."""
+    stall_torque: float = 6.0
+    """N m at 12 V; ROBOTIS e-manual."""
+    stall_current: float = 4.1
+    """A at 12 V; ROBOTIS e-manual."""
+    no_load_speed_rpm: float = 63.0
+    """rpm at 12 V, output shaft; ROBOTIS e-manual."""
+    gear_ratio: float = 200.0
+    """ROBOTIS e-manual (MX-64: 200:1, MX-106: 225:1, MX-28: 193:1)."""
+    rotor_inertia: float = 1.0e-7
+    """kg m^2 at the motor shaft. ASSUMED: not published by ROBOTIS; the order of a 17 mm coreless motor
+    (about 1 g cm^2). It adds N^2 Jr to the joint's effective inertia."""
+    inductance: float = 0.0
+    """H. ASSUMED negligible: the electrical time constant (well under 1 ms) is far below the 1 ms plant step."""
+    torque_mode: bool = True
+    """Whether the firmware offers torque (current) control mode: MX-64 and MX-106 only (ROBOTIS e-manual)."""
+    encoder_counts: int = 4096
+    """Counts per revolution of the 12-bit contactless absolute encoder; paper section 2.3."""
+
+    @property
+    def no_load_speed(self) -> float:
+        """rad/s at the output shaft."""
+        return self.no_load_speed_rpm * 2.0 * math.pi / 60.0
+
+    @property
+    def resistance(self) -> float:
+        """Armature resistance R in ohm, from V / I_stall."""
+        return self.supply_voltage / self.stall_current
+
+    @property
+    def back_emf_constant(self) -> float:
+        """Ke in V s/rad at the motor shaft, from V / (N w_nl)."""
+        return self.supply_voltage / (self.gear_ratio * self.no_load_speed)
+
+    @property
+    def torque_constant(self) -> float:
+        """Kt in N m/A at the motor shaft; equals Ke in SI units."""
+        return self.back_emf_constant
+
+    @property
+    def gearbox_efficiency(self) -> float:
+        """eta, from tau_stall = eta N Kt I_stall."""
+        return self.stall_torque / (self.gear_ratio * self.torque_constant * self.stall_current)
+
+    @property
+    def back_emf_damping(self) -> float:
+        """eta N^2 Kt Ke / R in N m s/rad at the joint: the damping the back-EMF adds under voltage drive."""
+        n = self.gear_ratio
+        return self.gearbox_efficiency * n * n * self.torque_constant * self.back_emf_constant / self.resistance
+
+    @property
+    def reflected_inertia(self) -> float:
+        """N^2 Jr in kg m^2 at the joint."""
+        return self.gear_ratio**2 * self.rotor_inertia
+
+
+def servo_catalog() -> dict[str, ServoParameters]:
+    """The MX-T servos the arm can carry, by name."""
+    return {
+        "MX-28T": ServoParameters(
+            model_number=29, stall_torque=2.5, stall_current=1.4, no_load_speed_rpm=55.0,
+            gear_ratio=193.0, rotor_inertia=0.6e-7, torque_mode=False,
+        ),
+        "MX-64T": ServoParameters(
+            model_number=310, stall_torque=6.0, stall_current=4.1, no_load_speed_rpm=63.0,
+            gear_ratio=200.0, rotor_inertia=1.0e-7, torque_mode=True,
+        ),
+        "MX-106T": ServoParameters(
+            model_number=320, stall_torque=8.4, stall_current=5.2, no_load_speed_rpm=45.0,
+            gear_ratio=225.0, rotor_inertia=1.5e-7, torque_mode=True,
+        ),
+    }
+
+
+@dataclass
+class ImuParameters:
+    """ArduIMU V3 (InvenSense MPU-6000) running raw-output firmware; see DESIGN.md section 5."""
+
+    gyro_sensitivity_lsb_per_dps: float = 131.0
+    """LSB per deg/s at +-250 deg/s full scale; paper section 2.3, MPU-6000 datasheet table 6.1."""
+    accel_sensitivity_lsb_per_g: float = 16384.0
+    """LSB per g at +-2 g full scale; MPU-6000 datasheet table 6.2."""
+    gyro_noise_density_dps: float = 0.005
+    """deg/s/sqrt(Hz); MPU-6000 datasheet table 6.1 (rate noise spectral density)."""
+    accel_noise_density_g: float = 400e-6
+    """g/sqrt(Hz); MPU-6000 datasheet table 6.2."""
+    gyro_bias_dps: float = 0.0
+    """Initial zero-rate offset. ASSUMED removed by a stationary calibration at start (datasheet: +-20 deg/s raw)."""
+    gyro_bias_walk_dps: float = 0.001
+    """deg/s/sqrt(s) bias random walk. ASSUMED (not in the datasheet); typical of MEMS gyros of this class."""
+    rate_hz: float = 100.0
+    """Output rate over XBee. ASSUMED: 100 Hz fits 57.6 kbaud transparent mode with the project's framing."""
+
+
+@dataclass
+class CameraParameters:
+    """The overhead Kinect that tracks the base mark (paper section 2.4)."""
+
+    height: float = 2.5
+    """m above the table; paper section 2.4."""
+    width_px: int = 640
+    height_px: int = 480
+    """Kinect v1 RGB resolution."""
+    horizontal_fov_deg: float = 62.0
+    """deg. Kinect v1 RGB field of view (about 62 x 48.6 deg): at 2.5 m a pixel is about 4.7 mm, the paper's
+    'approximately 4 mm'."""
+    rate_hz: float = 30.0
+    """Kinect v1 frame rate."""
+    latency_s: float = 0.066
+    """s from exposure to a position estimate. ASSUMED two frames (USB transfer plus blob detection)."""
+    noise_px: float = 0.3
+    """Centroid noise, one sigma, in pixels. ASSUMED for a blob of a few hundred pixels."""
+
+    @property
+    def pixel_size(self) -> float:
+        """m per pixel on the table plane."""
+        return 2.0 * self.height * math.tan(math.radians(self.horizontal_fov_deg) / 2.0) / self.width_px
+
+
+@dataclass
+class BusParameters:
+    """The TTL bus through the CM-700 and the PC loop (paper sections 2.3 and 3.3)."""
+
+    period_s: float = 0.01
+    """s. ASSUMED 100 Hz: the PC-to-CM-700 MATLAB loop; the paper does not give its rate."""
+    command_delay_samples: int = 1
+    """Bus periods between a command leaving the PC and reaching the servo. ASSUMED one period."""
+    measurement_delay_samples: int = 1
+    """Bus periods between an encoder sample and its arrival at the PC. ASSUMED one period."""
+    baud_rate: int = 1_000_000
+    """bps; MX baud register value 1 (DESIGN.md section 4)."""
+
+
+def replace(obj, **changes):
+    """``dataclasses.replace`` re-exported so callers need not import dataclasses for parameter edits."""
+    return dataclasses.replace(obj, **changes)
