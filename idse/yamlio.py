@@ -31,13 +31,13 @@ def _check(data: Any, schema: Any, path: str) -> None:
             if key not in fields:
                 raise IdseError(f"{where}: unknown key (known: {', '.join(fields)})")
             _check(value, hints[key], where)
-    elif origin in (list, typing.List):
+    elif origin in (list, list):
         if not isinstance(data, list):
             raise IdseError(f"{path}: expected a list, got {type(data).__name__}")
         (item,) = typing.get_args(schema)
         for i, value in enumerate(data):
             _check(value, item, f"{path}[{i}]")
-    elif origin in (dict, typing.Dict):
+    elif origin in (dict, dict):
         if not isinstance(data, dict):
             raise IdseError(f"{path}: expected a mapping, got {type(data).__name__}")
         _, item = typing.get_args(schema)
