@@ -71,7 +71,9 @@ def validate_parameters(params: ArmParameters) -> None:
         value = getattr(params.base, f.name)
         positive(f"base.{f.name}", value)
     if params.base.com_height >= params.base.height:
-        raise IdseError(f"base.com_height: must be below base.height ({params.base.height}), got {params.base.com_height}")
+        raise IdseError(
+            f"base.com_height: must be below base.height ({params.base.height}), got {params.base.com_height}"
+        )
     positive("table.size_x", params.table.size_x)
     positive("table.size_y", params.table.size_y)
     positive("table.thickness", params.table.thickness)
