@@ -77,16 +77,14 @@ def validate_parameters(params: ArmParameters) -> None:
     positive("table.size_x", params.table.size_x)
     positive("table.size_y", params.table.size_y)
     positive("table.thickness", params.table.thickness)
-    if len(params.links) != 6:
-        raise IdseError(f"links: the arm has 6 links, got {len(params.links)}")
-    if len(params.joints) != 6:
-        raise IdseError(f"joints: the arm has 6 joints, got {len(params.joints)}")
     for i, link in enumerate(params.links):
         positive(f"links[{i}].length", link.length)
         positive(f"links[{i}].mass", link.mass)
         positive(f"links[{i}].width", link.width)
         if not 0.0 <= link.com_fraction <= 1.0:
             raise IdseError(f"links[{i}].com_fraction: must lie in [0, 1], got {link.com_fraction}")
+    if len(params.links) != 6:
+        raise IdseError(f"links: the arm has 6 links, got {len(params.links)}")
     catalog = servo_catalog()
     for i, joint in enumerate(params.joints):
         if not joint.lower_limit < joint.upper_limit:
@@ -94,6 +92,8 @@ def validate_parameters(params: ArmParameters) -> None:
         if joint.servo not in catalog:
             raise IdseError(f"joints[{i}].servo: unknown servo '{joint.servo}' (known: {', '.join(catalog)})")
         non_negative(f"joints[{i}].viscous_friction", joint.viscous_friction)
+    if len(params.joints) != 6:
+        raise IdseError(f"joints: the arm has 6 joints, got {len(params.joints)}")
     for i, ballast in enumerate(params.ballast):
         if ballast.link not in LINK_NAMES:
             raise IdseError(f"ballast[{i}].link: unknown link '{ballast.link}' (known: {', '.join(LINK_NAMES)})")
