@@ -1,0 +1,101 @@
+"""``idse plan``: plan a GJM joint trajectory, preview its feasibility, optionally search for a line first.
+
+Writes DIR/plan.csv, DIR/preview.json and DIR/model.sdf atomically (all or none). Exit status: 0 feasible,
+1 written but the preview failed a check, 2 bad input (nothing written; a singular path is bad input).
+"""
+
+import argparse
+import json
+import math
+from pathlib import Path
+
+from idse.errors import IdseError
+from idse.fileio import staged_output
+from idse.planning import default_case_study_search, default_case_study_trajectory
+from idse.planning.planner import Planner, plan_trajectory
+from idse.planning.search import best_feasible, search_lines
+from idse.planning.spec import PlanScenario
+from idse.yamlio import loads_typed, parse_yaml_text
+from models.arm_sdf import arm_sdf
+from models.configurations import load_parameters
+
+NAME = "plan"
+HELP = "plan a GJM joint trajectory (default: the paper's case study) and preview its feasibility"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("scenario", nargs="?", help="plan YAML (config, params_file, trajectory, search); "
+                   "default: the case study (configuration case_study, joints 1 and 3)")
+    p.add_argument("--out", required=True, help="output folder for plan.csv, preview.json and model.sdf")
+    p.add_argument("--json", action="store_true", help="print the preview report as JSON")
+    p.add_argument("--search", action="store_true",
+                   help="scan the scenario's family of straight lines, print the best, and plan the top one")
+
+
+def load_scenario(path: str | None) -> PlanScenario:
+    """The plan scenario of a YAML file, or the case study with its stated search when ``path`` is None.
+
+    A file that omits ``trajectory`` gets the case-study line; one that omits ``search`` on the case_study
+    configuration gets the case study's stated search family. Otherwise the dataclass defaults apply.
+    """
+    if path is None:
+        return PlanScenario(config="case_study", trajectory=default_case_study_trajectory(),
+                            search=default_case_study_search())
+    try:
+        text = Path(path).read_text()
+    except OSError as e:
+        raise IdseError(f"{path}: cannot read ({e.strerror})") from None
+    scenario = loads_typed(text, PlanScenario, source=str(path))
+    data = parse_yaml_text(text, str(path)) or {}
+    if "trajectory" not in data:
+        scenario.trajectory = default_case_study_trajectory()
+    if "search" not in data and scenario.config == "case_study":
+        scenario.search = default_case_study_search()
+    if scenario.params_file:
+        pf = Path(scenario.params_file)
+        if not pf.is_absolute():
+            scenario.params_file = str(Path(path).parent / pf)
+    return scenario
+
+
+def run(args: argparse.Namespace) -> int:
+    scenario = load_scenario(args.scenario)
+    params = load_parameters(scenario.config, scenario.params_file or None)
+    planner = Planner(params)
+    spec = scenario.trajectory
+    search_rows = None
+    if args.search:
+        candidates = search_lines(spec, scenario.search, params, planner)
+        feasible = [c for c in candidates if c.feasible]
+        print(f"search: {len(candidates)} lines scanned, {len(feasible)} feasible; best first:")
+        for c in feasible[: scenario.search.top]:
+            print(f"  {c.line()}")
+        best = best_feasible(candidates)
+        spec = best.spec(spec)
+        search_rows = [c.__dict__ for c in feasible[: scenario.search.top]]
+    plan = plan_trajectory(spec, params, planner)
+    report = plan.preview
+    sing = report.check("singularity")
+    if not sing.passed and not plan.node_dls.any():
+        raise IdseError(f"trajectory.path: passes a GJM singularity at t = {sing.first_violation_s:.3f} s "
+                        f"(smallest singular value {sing.worst:.4f} < {sing.limit}); choose another path or set "
+                        "trajectory.dls_damping")
+    data = report.to_dict()
+    data["configuration"] = scenario.config
+    data["start_joints"] = dict(spec.start_joints)
+    data["path"] = dict(spec.path.__dict__)
+    if search_rows is not None:
+        data["search"] = search_rows
+    with staged_output(Path(args.out)) as stage:
+        (stage / "plan.csv").write_text(plan.csv_text())
+        (stage / "preview.json").write_text(json.dumps(data, indent=2) + "\n")
+        (stage / "model.sdf").write_text(arm_sdf(params))
+    if args.json:
+        print(json.dumps(data, indent=2))
+    else:
+        print(report.text())
+        s = report.summary
+        print(f"wrote {args.out}/plan.csv ({s['samples']} samples, {len(plan.joint_names)} joints: "
+              f"{', '.join(plan.joint_names)}), preview.json, model.sdf; "
+              f"final base yaw {math.degrees(plan.base[-1, 2]):.1f} deg")
+    return 0 if report.feasible else 1

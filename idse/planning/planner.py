@@ -1,0 +1,377 @@
+"""GJM joint-trajectory planner: integrates Eq. 1 / 4 / 9 along a reference and samples the result as a Plan."""
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from pydrake.trajectories import PiecewisePolynomial
+
+from idse.errors import IdseError
+from idse.planning.preview import PreviewReport, preview_plan
+from idse.planning.references import BaseReference, PathReference, path_reference
+from idse.planning.spec import EE_TASKS, HOLD_BASE, MODES, TrajectorySpec
+from models.parameters import JOINT_NAMES, ArmParameters
+from models.plant import ArmHandles, make_plant
+from systems.gjm import Gjm, GjmTerms, solve_small
+
+BREAKDOWN_SIGMA = 1e-6
+"""Smallest singular value below which the GJM cannot be inverted at all (the plan is abandoned)."""
+_EE_ROWS = {"xy": [3, 4], "xyz": [3, 4, 5], "xy_yaw": [3, 4, 2], "pose": [3, 4, 5, 0, 1, 2]}
+
+
+def _rotvec(r: np.ndarray) -> np.ndarray:
+    """Rotation vector (axis times angle) of the rotation matrix ``r``."""
+    c = max(-1.0, min(1.0, (np.trace(r) - 1.0) / 2.0))
+    angle = math.acos(c)
+    w = np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]])
+    if angle < 1e-9:
+        return 0.5 * w
+    return angle / (2.0 * math.sin(angle)) * w
+
+
+def resolve_ee_task(spec: TrajectorySpec, n: int) -> str:
+    """The EE components a spec controls, resolving ``auto`` from the mode and the number of active joints."""
+    if spec.ee_task not in EE_TASKS:
+        raise IdseError(f"trajectory.ee_task: unknown task '{spec.ee_task}' (known: {', '.join(EE_TASKS)})")
+    if spec.ee_task != "auto":
+        return spec.ee_task
+    if spec.mode == "ee":
+        return {2: "xy", 3: "xy_yaw", 6: "pose"}.get(n, "xyz" if n > 3 else "xy")
+    if spec.mode == "concurrent":
+        return "xy"  # Eq. 4's xyz is structurally singular here: the EE point lies on joint 6's roll axis
+    return "xy" if n <= 3 else "xyz"
+
+
+class TaskModel:
+    """Joint rates of a spec's task at any time and state: stacks the GJM rows, solves, reports conditioning."""
+
+    def __init__(self, gjm: Gjm, spec: TrajectorySpec, ee_ref: PathReference, base_ref: BaseReference | None,
+                 ee_rotation0: np.ndarray) -> None:
+        self.gjm, self.spec, self.ee_ref, self.base_ref = gjm, spec, ee_ref, base_ref
+        self.ee_task = resolve_ee_task(spec, gjm.n)
+        self.ee_rows = _EE_ROWS[self.ee_task]
+        if spec.mode == "concurrent":
+            self.base_rows = [0, 1, 2]
+        elif spec.mode == "zero_disturbance":
+            self.base_rows = [2] if spec.hold_base == "yaw" else [0, 1, 2]
+        else:
+            self.base_rows = []
+        self.m = len(self.ee_rows) + len(self.base_rows)
+        self.r0 = ee_rotation0
+        self.gain = spec.correction_gain
+        self.dls = spec.dls_damping
+        self.threshold = spec.preview.singular_threshold
+        self.hold_pose = np.zeros(3)
+        """Base pose held in zero-disturbance mode (the start pose)."""
+        plant = gjm.plant
+        total = plant.CalcTotalMass(gjm.context)
+        base_mass = gjm.handles.base_body.get_mass(gjm.context)
+        mu = (total - base_mass) / total
+        self.row_scale = np.array([1.0] * len(self.ee_rows) + [1.0 / mu if r < 2 else 1.0 for r in self.base_rows])
+        """Rows of base translation are divided by mu = m_arm / m_total, so they read as the arm-CoM displacement
+        per joint rate (m/rad) like the EE rows: the singular values then compare like with like. The scaling
+        leaves exact and minimum-norm solutions unchanged and only weights damped least squares."""
+
+    def rates(self, t: float, q: np.ndarray, base: np.ndarray, need_sigma: bool = False):
+        """(qd, vb, terms, sigma_min, cond, dls_used) at time t for joint angles q and base pose."""
+        g = self.gjm.terms(base, q)
+        p_ref, v_ref = self.ee_ref.evaluate(t)
+        rows, rhs = [], []
+        lin = [r for r in self.ee_rows if r >= 3]
+        ang = [r for r in self.ee_rows if r < 3]
+        err_p = p_ref - g.ee_position
+        for r in lin:
+            rows.append(g.ee_pose[r])
+            rhs.append(v_ref[r - 3] + self.gain * err_p[r - 3] - g.ee_drift[r])
+        if ang:
+            err_r = _rotvec(self.r0 @ g.ee_rotation.T)
+            for r in ang:
+                rows.append(g.ee_pose[r])
+                rhs.append(self.gain * err_r[r] - g.ee_drift[r])
+        if self.base_rows:
+            if self.base_ref is not None:
+                pb_ref, vb_ref = self.base_ref.evaluate(t)
+            else:
+                pb_ref, vb_ref = self.hold_pose, np.zeros(3)
+            for r in self.base_rows:
+                rows.append(g.base_coupling[r])
+                rhs.append(vb_ref[r] + self.gain * (pb_ref[r] - base[r]) - g.base_drift[r])
+        a = np.array(rows)
+        b = np.array(rhs)
+        if self.base_rows:
+            a *= self.row_scale[:, None]
+            b *= self.row_scale
+        sigma_min = cond = math.nan
+        use_dls = False
+        if need_sigma or self.dls > 0:
+            s = np.linalg.svd(a, compute_uv=False)
+            sigma_min = float(s[-1])
+            cond = float(s[0] / s[-1]) if s[-1] > 0 else math.inf
+            use_dls = self.dls > 0 and sigma_min < self.threshold
+        try:
+            if use_dls:
+                qd = a.T @ solve_small(a @ a.T + self.dls**2 * np.eye(self.m), b)
+            elif self.m == self.gjm.n:
+                qd = solve_small(a, b)
+            else:
+                qd = a.T @ solve_small(a @ a.T, b)
+        except np.linalg.LinAlgError:
+            qd = np.full(self.gjm.n, math.nan)  # exactly singular: the caller reports the breakdown
+        vb = g.base_coupling @ qd + g.base_drift
+        return qd, vb, g, sigma_min, cond, use_dls
+
+
+@dataclass
+class Plan:
+    """A planned joint trajectory sampled in time, with the predicted base and EE motion and its preview."""
+
+    t: np.ndarray
+    """(N,) s."""
+    q: np.ndarray
+    """(N, n) rad, active joints in ``joint_names`` order."""
+    qd: np.ndarray
+    """(N, n) rad/s."""
+    base: np.ndarray
+    """(N, 3) predicted base pose [x, y, yaw]."""
+    base_v: np.ndarray
+    """(N, 3) predicted base velocity."""
+    ee: np.ndarray
+    """(N, 3) predicted EE point."""
+    ee_ref: np.ndarray
+    """(N, 3) EE reference point."""
+    joint_names: list[str]
+    spec: TrajectorySpec
+    ee_task: str
+    node_t: np.ndarray
+    """(K,) integration nodes."""
+    node_sigma_min: np.ndarray
+    """(K,) smallest singular value of the task GJM at each node."""
+    node_cond: np.ndarray
+    node_dls: np.ndarray
+    """(K,) bool, damped least squares used at the node."""
+    preview: PreviewReport | None = None
+    """Feasibility report, filled by ``plan_trajectory``."""
+    extras: dict = field(default_factory=dict)
+    """Node-level arrays the preview uses: node_q, node_base, node_ee, node_ee_ref; and path_length (m)."""
+
+    @property
+    def duration(self) -> float:
+        return float(self.t[-1])
+
+    def joint_trajectory(self, hold_s: float = 0.0) -> PiecewisePolynomial:
+        """Cubic Hermite q(t) through every sample with derivative qd (for a TrajectorySource, with_derivative
+        gives qd); ``hold_s`` > 0 appends a constant segment holding the final pose."""
+        t, q, qd = self.t, self.q, self.qd
+        if hold_s > 0:
+            t = np.append(t, t[-1] + hold_s)
+            q = np.vstack([q, q[-1]])
+            qd = np.vstack([qd, np.zeros(qd.shape[1])])
+        return PiecewisePolynomial.CubicHermite(t, q.T, qd.T)
+
+    def base_trajectory(self) -> PiecewisePolynomial:
+        """Predicted base pose [x, y, yaw] as a cubic Hermite trajectory."""
+        return PiecewisePolynomial.CubicHermite(self.t, self.base.T, self.base_v.T)
+
+    def csv_text(self) -> str:
+        """plan.csv: header row then t, q_<joint>..., qd_<joint>..., base_x, base_y, base_yaw, ee_ref_x/y/z."""
+        header = (["t"] + [f"q_{j}" for j in self.joint_names] + [f"qd_{j}" for j in self.joint_names]
+                  + ["base_x", "base_y", "base_yaw", "ee_ref_x", "ee_ref_y", "ee_ref_z"])
+        data = np.column_stack([self.t, self.q, self.qd, self.base, self.ee_ref])
+        lines = [",".join(header)]
+        lines += [",".join(f"{v:.10g}" for v in row) for row in data]
+        return "\n".join(lines) + "\n"
+
+
+def start_state(spec: TrajectorySpec, params: ArmParameters, joint_names: list[str]) -> tuple[np.ndarray, np.ndarray]:
+    """(base pose, active joint angles) at t = 0; a start angle for a locked or unknown joint is an error."""
+    q0 = np.zeros(len(joint_names))
+    for name, value in spec.start_joints.items():
+        where = f"trajectory.start_joints.{name}"
+        if name not in JOINT_NAMES:
+            raise IdseError(f"{where}: unknown joint (known: {', '.join(JOINT_NAMES)})")
+        if name not in joint_names:
+            raise IdseError(f"{where}: joint is locked in this configuration (active: {', '.join(joint_names)})")
+        jp = params.joints[JOINT_NAMES.index(name)]
+        if not (math.isfinite(value) and jp.lower_limit <= value <= jp.upper_limit):
+            raise IdseError(f"{where}: {value!r} rad is outside the joint limits "
+                            f"[{jp.lower_limit:.4f}, {jp.upper_limit:.4f}]")
+        q0[joint_names.index(name)] = value
+    if len(spec.start_base) != 3 or not all(math.isfinite(v) for v in spec.start_base):
+        raise IdseError(f"trajectory.start_base: expected finite [x, y, yaw], got {spec.start_base!r}")
+    if len(spec.initial_momentum) != 3 or not all(math.isfinite(v) for v in spec.initial_momentum):
+        raise IdseError(f"trajectory.initial_momentum: expected finite [Px, Py, Lz], got {spec.initial_momentum!r}")
+    return np.array(spec.start_base, dtype=float), q0
+
+
+def validate_spec(spec: TrajectorySpec, n: int) -> None:
+    """Raise IdseError naming the first field of ``spec`` that cannot be planned with n active joints."""
+    if spec.mode not in MODES:
+        raise IdseError(f"trajectory.mode: unknown mode '{spec.mode}' (known: {', '.join(MODES)})")
+    if spec.hold_base not in HOLD_BASE:
+        raise IdseError(f"trajectory.hold_base: unknown value '{spec.hold_base}' (known: {', '.join(HOLD_BASE)})")
+    for name in ("duration_s", "sample_period_s", "integration_step_s"):
+        value = getattr(spec, name)
+        if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+            raise IdseError(f"trajectory.{name}: must be a positive number of seconds, got {value!r}")
+    for name in ("correction_gain", "dls_damping"):
+        value = getattr(spec, name)
+        if not (math.isfinite(value) and value >= 0):
+            raise IdseError(f"trajectory.{name}: must be zero or positive, got {value!r}")
+    if not spec.preview.singular_threshold > 0:
+        raise IdseError("trajectory.preview.singular_threshold: must be positive")
+    if not spec.preview.speed_fraction > 0:
+        raise IdseError("trajectory.preview.speed_fraction: must be positive")
+    task = resolve_ee_task(spec, n)
+    rows = len(_EE_ROWS[task]) + {"ee": 0, "concurrent": 3, "zero_disturbance": 1 if spec.hold_base == "yaw"
+                                   else 3}[spec.mode]
+    if rows > n:
+        raise IdseError(f"trajectory.mode: '{spec.mode}' with ee_task '{task}' controls {rows} components but the "
+                        f"configuration has only {n} active joints")
+    if spec.mode == "concurrent" and (len(spec.base.displacement) != 2
+                                      or not all(math.isfinite(v) for v in spec.base.displacement)):
+        raise IdseError(f"trajectory.base.displacement: expected [dx, dy], got {spec.base.displacement!r}")
+
+
+class Planner:
+    """Plans TrajectorySpecs for one parameter set, reusing one plant and GJM evaluator."""
+
+    def __init__(self, params: ArmParameters, handles: ArmHandles | None = None) -> None:
+        self.params = params
+        self.handles = handles or make_plant(params)
+        self.joint_names = list(self.handles.joint_names)
+
+    def task_model(self, spec: TrajectorySpec) -> tuple[TaskModel, np.ndarray, np.ndarray]:
+        """(task model, base0, q0) for a spec, with every check that needs no integration."""
+        validate_spec(spec, len(self.joint_names))
+        base0, q0 = start_state(spec, self.params, self.joint_names)
+        gjm = Gjm(self.handles, np.array(spec.initial_momentum, dtype=float))
+        g0 = gjm.terms(base0, q0)
+        task = resolve_ee_task(spec, gjm.n)
+        path = spec.path
+        if "z" not in task.replace("yaw", "") and task != "pose":
+            moves_z = (path.kind == "line" and ((not path.end and len(path.direction) == 3
+                                                 and abs(path.direction[2]) > 1e-12)
+                                                or (len(path.end) == 3 and abs(path.end[2] - g0.ee_position[2])
+                                                    > 1e-9))
+                       or any(len(w) == 3 and abs(w[2] - g0.ee_position[2]) > 1e-9 for w in path.waypoints))
+            if moves_z:
+                raise IdseError(f"trajectory.path: the path moves vertically but the task '{task}' controls the "
+                                "end-effector in x and y only")
+        ee_ref = path_reference(path, g0.ee_position, spec.duration_s, spec.timing)
+        self._check_reach(gjm, ee_ref, base0, q0, spec)
+        base_ref = None
+        if spec.mode == "concurrent":
+            base_ref = BaseReference(base0, np.array(spec.base.displacement), spec.base.rotation, spec.duration_s,
+                                     spec.timing)
+        model = TaskModel(gjm, spec, ee_ref, base_ref, g0.ee_rotation.copy())
+        model.hold_pose = base0.copy()
+        return model, base0, q0
+
+    def _check_reach(self, gjm: Gjm, ref: PathReference, base0: np.ndarray, q0: np.ndarray,
+                     spec: TrajectorySpec) -> None:
+        """Reject a path leaving the horizontal reach about the system CoM.
+
+        With the base free in x, y the horizontal EE-to-CoM vector is a fixed-weight sum of the link vectors'
+        horizontal projections (Dynamically Equivalent Manipulator), so its length is at most its value with
+        every link horizontal and aligned: the pose with all joints at zero. The CoM moves only with the
+        initial linear momentum. Skipped when a joint is locked away from zero (that pose is then not the
+        fully extended one).
+        """
+        if any(lock.angle != 0.0 for lock in self.params.locked):
+            return
+        com0 = gjm.center_of_mass(base0, q0)[:2]
+        zero = np.zeros_like(q0)
+        reach = float(np.linalg.norm((gjm.ee_position(base0, zero) - gjm.center_of_mass(base0, zero))[:2]))
+        total_mass = self.handles.plant.CalcTotalMass(gjm.context)
+        vcom = np.array(spec.initial_momentum[:2]) / total_mass
+        for t in np.linspace(0.0, ref.duration, 201):
+            p = ref.evaluate(float(t))[0][:2]
+            dist = float(np.linalg.norm(p - (com0 + vcom * t)))
+            if dist > reach - 1e-4:
+                raise IdseError(f"trajectory.path: unreachable: at t = {t:.2f} s the target is {dist:.3f} m from the "
+                                f"system centre of mass, beyond the arm's reach about it ({reach:.3f} m)")
+
+    def integrate(self, spec: TrajectorySpec, step: float | None = None, sample_period: float | None = None) -> Plan:
+        """RK4 integration of the task ODE at ``step`` (default spec.integration_step_s), sampled by Hermite."""
+        model, base0, q0 = self.task_model(spec)
+        n = len(q0)
+        duration = spec.duration_s
+        h_req = step or spec.integration_step_s
+        k_steps = max(1, int(math.ceil(duration / h_req - 1e-9)))
+        h = duration / k_steps
+        xs = np.empty((k_steps + 1, n + 3))
+        fs = np.empty((k_steps + 1, n + 3))
+        ee = np.empty((k_steps + 1, 3))
+        ee_v = np.empty((k_steps + 1, 3))
+        sig = np.empty(k_steps + 1)
+        cond = np.empty(k_steps + 1)
+        dls = np.zeros(k_steps + 1, dtype=bool)
+        x = np.concatenate([q0, base0])
+        for k in range(k_steps + 1):
+            t = k * h
+            qd, vb, g, s_min, c, used = model.rates(t, x[:n], x[n:], need_sigma=True)
+            if not (s_min > BREAKDOWN_SIGMA and np.all(np.isfinite(qd))):
+                raise IdseError(f"trajectory.path: the GJM is singular at t = {t:.3f} s (smallest singular value "
+                                f"{s_min:.2e}): the path is unreachable or runs through a singularity")
+            xs[k] = x
+            fs[k, :n], fs[k, n:] = qd, vb
+            ee[k] = g.ee_position
+            ee_v[k] = g.ee_point @ qd + g.ee_drift[3:]
+            sig[k], cond[k], dls[k] = s_min, c, used
+            if k == k_steps:
+                break
+            x = rk4_step(model, t, x, h, k1=fs[k])
+        ts = np.arange(0.0, duration + 1e-12, sample_period or spec.sample_period_s)
+        if duration - ts[-1] > 1e-9:
+            ts = np.append(ts, duration)
+        node_t = np.arange(k_steps + 1) * h
+        xs_s, fs_s = _hermite(node_t, xs, fs, ts)
+        ee_s, _ = _hermite(node_t, ee, ee_v, ts)
+        ee_ref = model.ee_ref.positions(ts)
+        return Plan(t=ts, q=xs_s[:, :n], qd=fs_s[:, :n], base=xs_s[:, n:], base_v=fs_s[:, n:], ee=ee_s,
+                    ee_ref=ee_ref, joint_names=list(self.joint_names), spec=spec, ee_task=model.ee_task,
+                    node_t=node_t, node_sigma_min=sig, node_cond=cond, node_dls=dls,
+                    extras={"node_ee": ee, "node_q": xs[:, :n], "node_base": xs[:, n:],
+                            "node_ee_ref": model.ee_ref.positions(node_t), "path_length": model.ee_ref.length()})
+
+
+def task_derivative(model: TaskModel, t: float, x: np.ndarray) -> np.ndarray:
+    """d/dt of the planner state x = [q (n), base x, y, yaw]: joint rates of the task and the base velocity."""
+    n = model.gjm.n
+    qd, vb, *_ = model.rates(t, x[:n], x[n:])
+    return np.concatenate([qd, vb])
+
+
+def rk4_step(model: TaskModel, t: float, x: np.ndarray, h: float, k1: np.ndarray | None = None) -> np.ndarray:
+    """One classical Runge-Kutta step of the planner state (shared by the offline plan and GjmPlanner)."""
+    if k1 is None:
+        k1 = task_derivative(model, t, x)
+    k2 = task_derivative(model, t + h / 2, x + h / 2 * k1)
+    k3 = task_derivative(model, t + h / 2, x + h / 2 * k2)
+    k4 = task_derivative(model, t + h, x + h * k3)
+    return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
+def _hermite(tn: np.ndarray, x: np.ndarray, dx: np.ndarray, ts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Cubic Hermite values and derivatives at ``ts`` through nodes (tn, x, dx)."""
+    if len(tn) == 1:
+        return np.repeat(x, len(ts), 0), np.repeat(dx, len(ts), 0)
+    i = np.clip(np.searchsorted(tn, ts, side="right") - 1, 0, len(tn) - 2)
+    h = (tn[i + 1] - tn[i])[:, None]
+    s = ((ts - tn[i])[:, None]) / h
+    x0, x1, d0, d1 = x[i], x[i + 1], dx[i] * h, dx[i + 1] * h
+    s2, s3 = s * s, s * s * s
+    val = (2 * s3 - 3 * s2 + 1) * x0 + (s3 - 2 * s2 + s) * d0 + (-2 * s3 + 3 * s2) * x1 + (s3 - s2) * d1
+    der = ((6 * s2 - 6 * s) * x0 + (3 * s2 - 4 * s + 1) * d0 + (-6 * s2 + 6 * s) * x1 + (3 * s2 - 2 * s) * d1) / h
+    return val, der
+
+
+def plan_trajectory(spec: TrajectorySpec, params: ArmParameters, planner: Planner | None = None) -> Plan:
+    """Plan ``spec`` for ``params`` and attach its feasibility preview (``plan.preview``)."""
+    planner = planner or Planner(params)
+    plan = planner.integrate(spec)
+    plan.preview = preview_plan(plan, params)
+    return plan
+
+
+__all__ = ["GjmTerms", "Plan", "Planner", "TaskModel", "plan_trajectory", "resolve_ee_task"]
