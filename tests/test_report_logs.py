@@ -73,6 +73,14 @@ def test_mat_round_trip_through_read_mat(tmp_path):
     assert back.metadata["seed"] == 3
 
 
+def test_nan_samples_survive_both_round_trips(tmp_path):
+    log = RunLog({"t": [0.0, 1.0], "imu_yaw": [float("nan"), 2.0]}, [], {"run id": 7, "2nd": "x"})
+    np.testing.assert_array_equal(read_csv(write_csv(log, tmp_path / "a.csv"))["imu_yaw"], [np.nan, 2.0])
+    back = read_mat(write_mat(log, tmp_path / "a.mat"))
+    np.testing.assert_array_equal(back["imu_yaw"], [np.nan, 2.0])
+    assert back.metadata == {"run_id": 7, "m_2nd": "x"}
+
+
 def test_writers_leave_no_temporary_files(tmp_path):
     write_csv(_log(), tmp_path / "run.csv")
     write_mat(_log(), tmp_path / "run.mat")

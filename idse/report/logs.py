@@ -9,6 +9,7 @@ from __future__ import annotations
 import io
 import json
 import math
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -119,13 +120,20 @@ def read_csv(path: Path) -> RunLog:
 
 
 def _mat_metadata(metadata: dict[str, Any]) -> dict[str, Any]:
-    """Metadata as a MATLAB struct: numbers and strings as they are, anything else as its JSON text."""
+    """Metadata as a MATLAB struct: numbers and strings as they are, anything else as its JSON text.
+
+    Keys become MATLAB field names: characters other than letters, digits and '_' turn into '_', and a key
+    that does not start with a letter gets an 'm_' prefix.
+    """
     out: dict[str, Any] = {}
     for key, value in metadata.items():
+        field_name = re.sub(r"\W", "_", str(key), flags=re.ASCII)
+        if not field_name[:1].isalpha():
+            field_name = "m_" + field_name
         if isinstance(value, (int, float, str, bool)):
-            out[str(key)] = value
+            out[field_name[:63]] = value
         else:
-            out[str(key)] = json.dumps(value, default=str)
+            out[field_name[:63]] = json.dumps(value, default=str)
     return out
 
 

@@ -1,0 +1,132 @@
+"""Meshcat on localhost, recorded runs saved as a self-contained ``replay.html``, and a tiny local file server.
+
+Drake's own Meshcat is used (DESIGN.md section 3). It listens on localhost unless asked otherwise;
+``Meshcat.StaticHtml()`` after ``PublishRecording`` inlines the viewer script and the animation, so the
+page opens offline from disk or from the loopback server here.
+"""
+
+from __future__ import annotations
+
+import functools
+import http.server
+import threading
+from pathlib import Path
+from types import TracebackType
+
+from pydrake.geometry import Meshcat, MeshcatParams, MeshcatVisualizer, MeshcatVisualizerParams, SceneGraph
+from pydrake.systems.framework import DiagramBuilder
+
+from idse.errors import IdseError
+from idse.fileio import atomic_write_text
+
+REPLAY_HTML = "replay.html"
+LOOPBACK = "127.0.0.1"
+
+
+def make_local_meshcat(port: int = 0, host: str = "localhost") -> tuple[Meshcat, str]:
+    """A Meshcat server bound to ``host`` (localhost by default; port 0 picks a free one) and its web URL."""
+    try:
+        meshcat = Meshcat(MeshcatParams(host=host, port=port))
+    except RuntimeError as e:
+        raise IdseError(f"meshcat: cannot serve on {host}:{port} ({str(e).splitlines()[0]})") from None
+    return meshcat, meshcat.web_url()
+
+
+def add_meshcat_visualizer(
+    builder: DiagramBuilder, scene_graph: SceneGraph, meshcat: Meshcat, publish_period: float | None = None
+) -> MeshcatVisualizer:
+    """Add a MeshcatVisualizer of ``scene_graph``'s illustration geometry to ``builder``, drawing into ``meshcat``."""
+    params = MeshcatVisualizerParams()
+    if publish_period is not None:
+        params.publish_period = publish_period
+    return MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat, params)
+
+
+def start_recording(visualizer: MeshcatVisualizer) -> None:
+    """Begin recording frames of ``visualizer`` (call before the simulation runs); the live view keeps updating."""
+    visualizer.StartRecording(set_transforms_while_recording=True)
+
+
+def write_replay_html(visualizer: MeshcatVisualizer, meshcat: Meshcat, path: Path) -> Path:
+    """Stop the recording, publish it as Meshcat's animation and write the self-contained page atomically.
+
+    ``path`` may be a folder, in which case ``replay.html`` is written inside it.
+    """
+    path = Path(path)
+    if path.is_dir():
+        path = path / REPLAY_HTML
+    visualizer.StopRecording()
+    visualizer.PublishRecording()
+    atomic_write_text(path, meshcat.StaticHtml())
+    return path
+
+
+class _QuietHandler(http.server.SimpleHTTPRequestHandler):
+    """Static files without access logs on stderr."""
+
+    def log_message(self, format: str, *args) -> None:
+        pass
+
+
+class ServedDirectory:
+    """A folder served over HTTP on 127.0.0.1 from a background thread; a context manager that stops it."""
+
+    def __init__(self, directory: Path, port: int = 0) -> None:
+        directory = Path(directory)
+        if not directory.is_dir():
+            raise IdseError(f"serve: '{directory}' is not a folder")
+        handler = functools.partial(_QuietHandler, directory=str(directory))
+        try:
+            self._server = http.server.ThreadingHTTPServer((LOOPBACK, port), handler)
+        except OSError as e:
+            raise IdseError(f"serve: cannot listen on {LOOPBACK}:{port} ({e.strerror})") from None
+        self.directory = directory
+        self.port: int = self._server.server_address[1]
+        self.url = f"http://{LOOPBACK}:{self.port}/"
+        self._thread = threading.Thread(target=self._server.serve_forever, name="idse-serve", daemon=True)
+        self._thread.start()
+
+    def url_of(self, name: str) -> str:
+        """The URL of file ``name`` inside the served folder."""
+        return self.url + name
+
+    def close(self) -> None:
+        """Stop serving and release the port."""
+        self._server.shutdown()
+        self._server.server_close()
+        self._thread.join(timeout=5.0)
+
+    def __enter__(self) -> ServedDirectory:
+        return self
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        self.close()
+
+
+def serve_directory(directory: Path, port: int = 0) -> ServedDirectory:
+    """Serve ``directory`` on 127.0.0.1 (port 0: a free port) until ``close()`` or the end of a ``with`` block."""
+    return ServedDirectory(directory, port)
+
+
+def serve_file_once(path: Path, port: int = 0, timeout_s: float = 30.0) -> str:
+    """Serve the folder of ``path`` for exactly one request (or until ``timeout_s``); returns the file's URL."""
+    path = Path(path)
+    if not path.is_file():
+        raise IdseError(f"serve: '{path}' is not a file")
+    handler = functools.partial(_QuietHandler, directory=str(path.parent))
+    try:
+        server = http.server.HTTPServer((LOOPBACK, port), handler)
+    except OSError as e:
+        raise IdseError(f"serve: cannot listen on {LOOPBACK}:{port} ({e.strerror})") from None
+    server.timeout = timeout_s
+
+    def once() -> None:
+        try:
+            server.handle_request()
+        finally:
+            server.server_close()
+
+    threading.Thread(target=once, name="idse-serve-once", daemon=True).start()
+    return f"http://{LOOPBACK}:{server.server_address[1]}/{path.name}"
