@@ -29,6 +29,15 @@ class TuningCriteria:
 
 
 @dataclass
+class JointGains:
+    """PID gains of one joint in SI units: V/rad, V/(rad s), V s/rad."""
+
+    Kp: float = 0.0
+    Ki: float = 0.0
+    Kd: float = 0.0
+
+
+@dataclass
 class TuningSpec:
     """What to tune and under which limits: configuration, joints, step, resonance and current limits."""
 
@@ -57,6 +66,15 @@ class TuningSpec:
     samples: list[list[float]] = field(default_factory=list)
     """Active-joint configurations (rad, one list per sample, in active-joint order) along the planned
     trajectory over which the worst-case (largest) effective inertia is taken; empty = a grid over the limits."""
+    max_kd: float = 0.0
+    """V s/rad, upper bound on the tuned Kd (0: none). The servo firmware differentiates the encoder count once per
+    firmware period T, so one count (2 pi / 4096 rad) puts Kd * 2 pi / (4096 T) volts on the motor: a bound
+    keeps a firmware_pid loop from chattering (e.g. 0.65 V s/rad for 1 V per count at T = 1 ms)."""
+    inertia_model: str = "diagonal"
+    """'diagonal': I_eff is the joint's mass-matrix diagonal (base and other joints held; the conservative,
+    largest value); 'free_base': the diagonal of the reduced inertia with the floating base free."""
+    gains: dict[str, JointGains] = field(default_factory=dict)
+    """Gains to analyze and verify as given instead of tuning, by joint name (e.g. the gains on the hardware)."""
     criteria: TuningCriteria = field(default_factory=TuningCriteria)
 
 
@@ -101,6 +119,14 @@ def validate_spec(spec: TuningSpec) -> None:
     _non_negative("derivative_filter_s", spec.derivative_filter_s)
     _positive("horizon_s", spec.horizon_s)
     _positive("plant_time_step_s", spec.plant_time_step_s)
+    _non_negative("max_kd", spec.max_kd)
+    if spec.inertia_model not in ("diagonal", "free_base"):
+        raise IdseError(f"inertia_model: must be 'diagonal' or 'free_base', got {spec.inertia_model!r}")
+    for joint, g in spec.gains.items():
+        for name in ("Kp", "Ki", "Kd"):
+            _non_negative(f"gains.{joint}.{name}", getattr(g, name))
+        if g.Kp <= 0:
+            raise IdseError(f"gains.{joint}.Kp: must be positive (the loop needs proportional action), got {g.Kp!r}")
     validate_criteria(spec.criteria)
     if spec.horizon_s < spec.criteria.settling_time_s:
         raise IdseError(f"horizon_s: must cover criteria.settling_time_s ({spec.criteria.settling_time_s}), "

@@ -1,0 +1,137 @@
+"""``idse tune``: PD design (paper Eq. 5-6), PID tuning on the linear model, nonlinear check; JSON and a plot."""
+
+import argparse
+import dataclasses
+import json
+import math
+from pathlib import Path
+
+from idse.errors import IdseError
+from idse.fileio import atomic_write_text, staged_output
+from idse.tuning.criteria import TuningSpec
+from idse.yamlio import load_typed, parse_yaml_text
+
+NAME = "tune"
+HELP = "design and tune the joint PID gains of a configuration (default: the case study's joints 1 and 3)"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("scenario", nargs="?",
+                   help="YAML tuning spec (TuningSpec fields), or a simulation scenario whose 'tuning' section is "
+                        "used (with its configuration, parameter file and trajectory); default: the case study")
+    p.add_argument("--config", help="named configuration (overrides the spec's 'configuration')")
+    p.add_argument("--joint", action="append", dest="joints", metavar="NAME",
+                   help="joint to tune (repeatable; default: every active joint)")
+    p.add_argument("--params", help="YAML parameter file overriding the configuration's parameters")
+    p.add_argument("--no-verify", action="store_true", help="skip the nonlinear Drake simulation")
+    p.add_argument("--along-plan", action="store_true",
+                   help="take I_eff over the planned trajectory (the scenario's, or the case-study line) instead of "
+                        "a grid over the joint limits (a scenario file implies it unless its spec lists samples)")
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
+    p.add_argument("--strict", action="store_true",
+                   help="exit with status 1 unless every criterion is met (linear and digital-PID nonlinear)")
+    p.add_argument("--out", help="folder to write tuning.json and step_response.png into (atomically)")
+
+
+def load_spec(path: str | None) -> tuple[TuningSpec, object | None]:
+    """(tuning spec, simulation scenario or None) from a YAML file; the default case-study spec without one.
+
+    A file with a top-level ``tuning`` key is a simulation scenario (``diagrams.scenario``): its tuning section is
+    used with the scenario's configuration.
+    """
+    if path is None:
+        return TuningSpec(), None
+    try:
+        text = Path(path).read_text()
+    except OSError as e:
+        raise IdseError(f"{path}: cannot read ({e.strerror})") from None
+    data = parse_yaml_text(text, str(path))
+    if isinstance(data, dict) and "tuning" in data:
+        from diagrams.scenario import load_scenario
+
+        scenario = load_scenario(path)
+        spec = dataclasses.replace(scenario.tuning, configuration=scenario.config)
+        return spec, scenario
+    return load_typed(Path(path), TuningSpec), None
+
+
+def plan_samples(params, scenario) -> list[list[float]]:
+    """Active-joint samples (about 25) along the scenario's planned trajectory, or the case-study line's."""
+    from idse.planning import default_case_study_trajectory, plan_trajectory
+
+    trajectory = scenario.trajectory if scenario is not None else default_case_study_trajectory()
+    plan = plan_trajectory(trajectory, params)
+    step = max(1, len(plan.t) // 25)
+    return [[float(x) for x in row] for row in plan.q[::step]]
+
+
+def _finite(obj):
+    """JSON-safe copy: inf and nan become strings."""
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return str(obj)
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_finite(v) for v in obj]
+    return obj
+
+
+def format_result(data: dict) -> str:
+    """Human-readable table of the tuned gains and both checks."""
+    lines = [f"configuration {data['configuration']}, step {data['step_rad']} rad, "
+             f"all criteria met: {'yes' if data['all_criteria_met'] else 'NO'}"]
+    for name, j in data["joints"].items():
+        pd = j["pd_design"]
+        regs = j["firmware_registers"]
+        lines.append(f"{name} ({j['servo']}): K={j['K']:.4g} N m/V  I_eff={j['I_eff']:.4g} kg m^2  "
+                     f"b_eff={j['b_eff']:.4g} N m s/rad")
+        lines.append(f"  PD design: Kp={pd['Kp']:.4g} Kd={pd['Kd']:.4g} omega_n={pd['omega_n']:.4g} rad/s "
+                     f"zeta={pd['zeta']:.3g} (Kp limited by {pd['limited_by']})")
+        lines.append(f"  tuned PID: Kp={j['Kp']:.4g} V/rad  Ki={j['Ki']:.4g} V/(rad s)  Kd={j['Kd']:.4g} V s/rad  "
+                     f"registers P={regs['P']} I={regs['I']} D={regs['D']}")
+        lines.append(f"  linear:    rise {j['rise_time_s']:.3f} s  overshoot {j['overshoot']:.2f} %  "
+                     f"settling {j['settling_time_s']:.3f} s  peak current {j['peak_current_a']:.2f} A  "
+                     f"phase margin {j['phase_margin_deg']:.1f} deg")
+        nl = j.get("nonlinear")
+        if nl:
+            lines.append(f"  nonlinear: rise {nl['rise_time_s']:.3f} s  overshoot {nl['overshoot_percent']:.2f} %  "
+                         f"settling {nl['settling_time_s']:.3f} s  peak current {nl['peak_current_a']:.2f} A  "
+                         f"hold error {nl['hold_error_rad']:.4f} rad")
+        fw = j.get("nonlinear_firmware")
+        if fw:
+            lines.append(f"  firmware:  rise {fw['rise_time_s']:.3f} s  overshoot {fw['overshoot_percent']:.2f} %  "
+                         f"settling {fw['settling_time_s']:.3f} s  peak current {fw['peak_current_a']:.2f} A  "
+                         f"(servo PID with the registers)")
+    return "\n".join(lines)
+
+
+def run(args: argparse.Namespace) -> int:
+    from idse.tuning.api import tune_configuration
+    from models.configurations import load_parameters
+
+    spec, scenario = load_spec(args.scenario)
+    if args.config:
+        spec.configuration = args.config
+    if args.joints:
+        spec.joints = list(args.joints)
+    params_file = args.params or (scenario.params_file if scenario is not None and scenario.params_file else None)
+    params = load_parameters(spec.configuration, params_file)
+    if not spec.samples and (args.along_plan or scenario is not None):
+        spec.samples = plan_samples(params, scenario)
+    result = tune_configuration(spec, params, verify=not args.no_verify)
+    raw = result.as_dict()
+    data = _finite(raw)
+    text = json.dumps(data, indent=2)
+    if args.out:
+        from idse.tuning.plot import save_step_response
+
+        try:
+            with staged_output(Path(args.out)) as stage:
+                atomic_write_text(stage / "tuning.json", text + "\n")
+                save_step_response(result, stage / "step_response.png")
+        except OSError as e:
+            raise IdseError(f"--out: cannot write into '{args.out}' ({e.strerror})") from None
+    print(text if args.json else format_result(raw))
+    if args.out and not args.json:
+        print(f"wrote {Path(args.out) / 'tuning.json'} and {Path(args.out) / 'step_response.png'}")
+    return 1 if args.strict and not result.all_met() else 0

@@ -1,0 +1,177 @@
+"""Tune the active joints of a configuration: PD design (Eq. 5-6), PID tuner, nonlinear verification."""
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from idse.errors import IdseError
+from idse.tuning.criteria import TuningSpec, validate_spec
+from idse.tuning.pd_design import JointModel, PdDesign, check_joints, damping_ratio, design_pd, joint_models
+from idse.tuning.tuner import PidTuning, analyze_linear, criteria_met, linear_step, tune_pid
+from idse.tuning.verify import NonlinearResult, verify_step
+from models.configurations import load_parameters
+from models.parameters import ArmParameters
+from systems.controllers import firmware_registers_from_si
+
+
+@dataclass
+class JointTuning:
+    """Everything about one tuned joint: model, PD design, tuned PID, firmware registers and both checks."""
+
+    model: JointModel
+    pd: PdDesign
+    pid: PidTuning
+    registers: list[int]
+    """MX firmware P, I, D registers (0..254) of the tuned SI gains."""
+    register_gains_si: list[float]
+    """SI gains (Kp, Ki, Kd) the rounded, clipped registers realize."""
+    register_error: list[float]
+    """Relative error of the register gains against the tuned SI gains (rounding and clipping at 254)."""
+    nonlinear: NonlinearResult | None
+    """The tuned SI gains in the digital PID (``systems.controllers.DigitalPid``) on the nonlinear plant."""
+    nonlinear_met: dict[str, bool] | None
+    firmware: NonlinearResult | None = None
+    """The rounded registers in the servo-firmware model (``systems.servo.Servos``) on the nonlinear plant."""
+    firmware_met: dict[str, bool] | None = None
+    firmware_period_s: float = 1e-3
+    """s, the servo firmware's PID period (``TuningSpec.controller_period_s``)."""
+    traces: dict = field(default_factory=dict, repr=False)
+    """Linear and nonlinear step traces for plotting (not serialized)."""
+
+    @property
+    def joint(self) -> str:
+        return self.model.joint
+
+    def as_dict(self) -> dict:
+        """JSON-ready summary; gains in V/rad, V/(rad s), V s/rad; omega_n, zeta from Eq. 6 with the tuned Kp, Kd."""
+        m, pid, lin = self.model, self.pid, self.pid.linear
+        out = {
+            "servo": m.servo,
+            "Kp": pid.Kp, "Ki": pid.Ki, "Kd": pid.Kd,
+            "omega_n": math.sqrt(m.K * pid.Kp / m.I_eff),
+            "zeta": damping_ratio(m.K, pid.Kp, pid.Kd, m.I_eff, m.b_eff),
+            "K": m.K, "I_eff": m.I_eff, "b_eff": m.b_eff,
+            "I_eff_worst_sample": m.worst_sample, "I_eff_min": m.I_eff_min, "I_eff_free_base": m.I_eff_free_base,
+            "rise_time_s": lin.metrics.rise_time_s,
+            "overshoot": lin.metrics.overshoot_percent,
+            "overshoot_percent": lin.metrics.overshoot_percent,
+            "settling_time_s": lin.metrics.settling_time_s,
+            "steady_state_error": lin.metrics.steady_state_error,
+            "peak_current_a": lin.metrics.peak_current_a,
+            "phase_margin_deg": lin.phase_margin_deg,
+            "crossover_rad_s": lin.crossover_rad_s,
+            "criteria_met_linear": pid.met,
+            "pd_design": self.pd.as_dict(),
+            "firmware_registers": dict(zip("PID", self.registers, strict=True)),
+            "firmware_gains_si": dict(zip(("Kp", "Ki", "Kd"), self.register_gains_si, strict=True)),
+            "firmware_register_error": dict(zip("PID", self.register_error, strict=True)),
+            "firmware_derivative_volts_per_count": self.register_gains_si[2] * 2.0 * math.pi / 4096.0
+            / self.firmware_period_s,
+            "tuner_iterations": pid.iterations,
+        }
+        if self.nonlinear is not None:
+            out["nonlinear"] = self.nonlinear.as_dict()
+            out["criteria_met_nonlinear"] = self.nonlinear_met
+        if self.firmware is not None:
+            out["nonlinear_firmware"] = self.firmware.as_dict()
+            out["criteria_met_nonlinear_firmware"] = self.firmware_met
+        return out
+
+
+@dataclass
+class TuningResult:
+    """The tuning of a configuration's joints, in the order asked."""
+
+    configuration: str
+    spec: TuningSpec
+    joints: list[JointTuning]
+
+    def gains(self) -> dict[str, dict[str, float]]:
+        """{joint: {Kp, Ki, Kd}} in SI units."""
+        return {j.joint: {"Kp": j.pid.Kp, "Ki": j.pid.Ki, "Kd": j.pid.Kd} for j in self.joints}
+
+    def all_met(self) -> bool:
+        """Whether every joint meets every criterion, linear and (when run) nonlinear with the digital PID.
+
+        The firmware-register check is reported separately (``firmware_met``): register rounding and the 254
+        ceiling can cost a criterion the SI gains meet.
+        """
+        return all(all(j.pid.met.values()) and (j.nonlinear_met is None or all(j.nonlinear_met.values()))
+                   for j in self.joints)
+
+    def as_dict(self) -> dict:
+        c = self.spec.criteria
+        return {
+            "configuration": self.configuration,
+            "step_rad": self.spec.step_rad,
+            "current_fraction": self.spec.current_fraction,
+            "resonance_hz": self.spec.resonance_hz,
+            "resonance_safety_factor": self.spec.resonance_safety_factor,
+            "criteria": {k: getattr(c, k) for k in c.__dataclass_fields__},
+            "all_criteria_met": self.all_met(),
+            "joints": {j.joint: j.as_dict() for j in self.joints},
+        }
+
+
+def tune_configuration(spec: TuningSpec | None = None, params: ArmParameters | None = None,
+                       verify: bool = True) -> TuningResult:
+    """Tuned PID gains for ``spec.joints`` (default: all active) of ``spec.configuration``, checked nonlinearly.
+
+    ``params`` overrides the named configuration's parameters (e.g. loaded from a user file).
+    """
+    spec = spec or TuningSpec()
+    validate_spec(spec)
+    if params is None:
+        params = load_parameters(spec.configuration)
+    joints = check_joints(params, list(spec.joints))
+    samples = spec.samples or None
+    all_models = joint_models(params, [], samples, spec.inertia_model)
+    names = [m.joint for m in all_models]
+    designs = [design_pd(m, spec) for m in all_models]
+    for name in spec.gains:
+        check_joints(params, [name], f"gains.{name}")
+    tuned: dict[str, PidTuning] = {}
+    for name in joints:
+        k = names.index(name)
+        if name in spec.gains:
+            g = spec.gains[name]
+            lin = analyze_linear(all_models[k], g.Kp, g.Ki, g.Kd, spec)
+            met = criteria_met(lin.metrics, spec.criteria, spec.current_fraction * all_models[k].stall_current,
+                               all_models[k].supply_voltage, lin.phase_margin_deg)
+            tuned[name] = PidTuning(g.Kp, g.Ki, g.Kd, lin, met, 0)
+        else:
+            tuned[name] = tune_pid(all_models[k], designs[k], spec)
+    gains = np.array([[tuned[m.joint].Kp, tuned[m.joint].Ki, tuned[m.joint].Kd] if m.joint in tuned
+                      else [d.Kp, 0.0, d.Kd] for m, d in zip(all_models, designs, strict=True)]).T
+    all_regs, _, _ = firmware_registers_from_si(gains[0], gains[1], gains[2],
+                                                [m.supply_voltage for m in all_models])
+    results = []
+    for name in joints:
+        k = names.index(name)
+        model, pid = all_models[k], tuned[name]
+        regs, realized, err = firmware_registers_from_si(pid.Kp, pid.Ki, pid.Kd, model.supply_voltage)
+        t, q, u, i = linear_step(model, pid.Kp, pid.Ki, pid.Kd, spec.derivative_filter_s, spec.step_rad,
+                                 spec.horizon_s)
+        traces = {"linear": (t, q, i, u)}
+        nonlinear = met = firmware = firmware_met = None
+        if verify:
+            nonlinear, trace = verify_step(params, all_models, gains, name, spec.step_rad, spec.horizon_s,
+                                           model.worst_sample, spec.controller_period_s, spec.derivative_filter_s,
+                                           spec.plant_time_step_s, spec.criteria.settling_band)
+            if not np.all(np.isfinite(trace[1])):
+                raise IdseError(f"tune: the nonlinear simulation of {name} diverged")
+            traces["nonlinear"] = trace
+            met = criteria_met(nonlinear.metrics, spec.criteria, spec.current_fraction * model.stall_current,
+                               model.supply_voltage)
+            firmware, fw_trace = verify_step(params, all_models, gains, name, spec.step_rad, spec.horizon_s,
+                                             model.worst_sample, spec.controller_period_s, 0.0,
+                                             spec.plant_time_step_s, spec.criteria.settling_band,
+                                             registers=all_regs)
+            traces["firmware"] = fw_trace
+            firmware_met = criteria_met(firmware.metrics, spec.criteria,
+                                        spec.current_fraction * model.stall_current, model.supply_voltage)
+        results.append(JointTuning(model, designs[k], pid, [int(r) for r in regs[0]],
+                                   [float(g) for g in realized[0]], [float(e) for e in err[0]],
+                                   nonlinear, met, firmware, firmware_met, spec.controller_period_s, traces))
+    return TuningResult(spec.configuration, spec, results)

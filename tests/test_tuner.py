@@ -1,0 +1,151 @@
+"""PID tuner: the linear model against python-control, determinism, criteria met linear and nonlinear."""
+
+import control
+import numpy as np
+import pytest
+
+from idse.errors import IdseError
+from idse.tuning import TuningCriteria, TuningSpec, tune_configuration, validate_criteria, validate_spec
+from idse.tuning.pd_design import design_pd, joint_models
+from idse.tuning.tuner import analyze_linear, linear_step, loop_transfer, phase_margin, tune_pid
+from models.configurations import named_configuration
+
+
+@pytest.fixture(scope="module")
+def models():
+    return joint_models(named_configuration("case_study"), [], [np.zeros(2)])
+
+
+@pytest.fixture(scope="module")
+def result():
+    return tune_configuration(TuningSpec())
+
+
+def test_linear_step_matches_python_control_closed_loop(models):
+    m = models[0]
+    kp, ki, kd, tf = 80.0, 20.0, 6.0, 0.002
+    t, q, u, i = linear_step(m, kp, ki, kd, tf, 0.1, 1.0)
+    s = control.tf("s")
+    g = m.K / (m.I_eff * s**2 + m.b_eff * s)
+    c_full = kp + ki / s + kd * s / (tf * s + 1)
+    # Derivative on measurement: only Kp + Ki/s acts on the reference.
+    y_over_r = control.minreal(g * (kp + ki / s) / (1 + g * c_full), verbose=False)
+    _, y = control.forced_response(y_over_r, T=t, U=np.full(t.size, 0.1))
+    np.testing.assert_allclose(q, y, atol=2e-5)
+    # At t = 0 the motor is still: all the voltage Kp * step drives current through R.
+    assert i[0] == pytest.approx(kp * 0.1 / m.resistance)
+
+
+def test_phase_margin_matches_python_control(models):
+    for m in models:
+        pm, wc = phase_margin(m, 90.0, 5.0, 6.0, 0.002)
+        _, pm_ref, _, wc_ref = control.margin(loop_transfer(m, 90.0, 5.0, 6.0, 0.002))
+        assert pm == pytest.approx(pm_ref, abs=1e-6)
+        assert wc == pytest.approx(wc_ref, rel=1e-6)
+
+
+def test_tuner_is_deterministic(models):
+    spec = TuningSpec()
+    m = models[1]
+    pd = design_pd(m, spec)
+    a, b = tune_pid(m, pd, spec), tune_pid(m, pd, spec)
+    assert (a.Kp, a.Ki, a.Kd) == (b.Kp, b.Ki, b.Kd)
+
+
+def test_tuned_gains_meet_every_linear_criterion(result):
+    for j in result.joints:
+        assert all(j.pid.met.values()), (j.joint, j.pid.met)
+        assert j.pid.Ki > 0 and j.pid.Kp <= j.pd.Kp
+
+
+def test_tuned_gains_meet_their_criteria_in_the_nonlinear_simulation(result):
+    c = result.spec.criteria
+    for j in result.joints:
+        nl = j.nonlinear.metrics
+        assert nl.rise_time_s <= c.rise_time_s
+        assert nl.overshoot_percent <= c.overshoot_percent
+        assert nl.settling_time_s <= c.settling_time_s
+        assert nl.steady_state_error <= c.steady_state_error
+        assert nl.peak_current_a <= result.spec.current_fraction * j.model.stall_current
+        assert j.nonlinear.hold_error_rad < 0.02
+    assert result.all_met()
+
+
+def test_nonlinear_peak_current_is_the_step_voltage_over_resistance(result):
+    # Independent answer: at the first sample the still motor draws (Kp + Ki T) * step / R (backward-Euler
+    # integral includes the first error sample).
+    T = result.spec.controller_period_s
+    for j in result.joints:
+        expected = (j.pid.Kp + j.pid.Ki * T) * 0.1 / j.model.resistance
+        assert j.nonlinear.metrics.peak_current_a == pytest.approx(expected, rel=1e-9)
+
+
+def _mismatch(j) -> float:
+    """Largest |linear - nonlinear| step response of a joint, as a fraction of the step."""
+    t_l, q_l = j.traces["linear"][:2]
+    t_n, q_n = j.traces["nonlinear"][:2]
+    return float(np.max(np.abs(np.interp(t_n, t_l, q_l) - q_n))) / 0.1
+
+
+def test_free_base_inertia_model_predicts_the_nonlinear_loop_better(result):
+    # On the air table the base yields: the reduced (free-base) inertia is the physical one, so its linear model
+    # tracks the Drake simulation of the same gains within a few per cent of the step.
+    from idse.tuning.criteria import JointGains
+
+    j_diag = result.joints[0]
+    gains = {"joint1": JointGains(Kp=j_diag.pid.Kp, Ki=j_diag.pid.Ki, Kd=j_diag.pid.Kd)}
+    spec = TuningSpec(joints=["joint1"], inertia_model="free_base", gains=gains)
+    (j_free,) = tune_configuration(spec).joints
+    assert _mismatch(j_free) < 0.03
+    assert _mismatch(j_free) < 0.5 * _mismatch(j_diag)
+
+
+def test_given_gains_are_analyzed_not_tuned():
+    from idse.tuning.criteria import JointGains
+
+    spec = TuningSpec(joints=["joint3"], gains={"joint3": JointGains(Kp=50.0, Ki=1.0, Kd=2.0)})
+    (j,) = tune_configuration(spec, verify=False).joints
+    assert (j.pid.Kp, j.pid.Ki, j.pid.Kd) == (50.0, 1.0, 2.0)
+    assert j.pid.linear.metrics.peak_current_a == pytest.approx(50.0 * 0.1 / j.model.resistance)
+    assert analyze_linear(j.model, 50.0, 1.0, 2.0, spec).phase_margin_deg == j.pid.linear.phase_margin_deg
+
+
+@pytest.mark.parametrize("field, value, message", [
+    ("overshoot_percent", -1.0, r"criteria\.overshoot_percent: must be zero or positive"),
+    ("settling_time_s", 0.0, r"criteria\.settling_time_s: must be a positive number"),
+    ("rise_time_s", 2.0, r"criteria\.rise_time_s: must not exceed settling_time_s"),
+    ("phase_margin_deg", 95.0, r"criteria\.phase_margin_deg"),
+])
+def test_impossible_criterion_is_rejected_naming_the_field(field, value, message):
+    with pytest.raises(IdseError, match=message):
+        validate_criteria(TuningCriteria(**{field: value}))
+
+
+def test_negative_given_gain_is_rejected_naming_the_field():
+    from idse.tuning.criteria import JointGains
+
+    with pytest.raises(IdseError, match=r"gains\.joint1\.Kd: must be zero or positive"):
+        validate_spec(TuningSpec(gains={"joint1": JointGains(Kp=1.0, Ki=0.0, Kd=-1.0)}))
+
+
+def test_firmware_register_loop_settles_within_the_criteria(result):
+    c = result.spec.criteria
+    for j in result.joints:
+        fw = j.firmware.metrics
+        assert fw.settling_time_s <= c.settling_time_s and fw.overshoot_percent <= c.overshoot_percent
+        assert j.firmware_met["settling_time_s"] and j.firmware_met["overshoot_percent"]
+
+
+def test_firmware_derivative_volts_per_count_follows_the_register(result):
+    # One encoder count in one firmware period: PWM = (D * 4/1000) / T, volts = PWM * 12 / 1023.
+    for j in result.joints:
+        d_reg, T = j.registers[2], result.spec.controller_period_s
+        expected = d_reg * 4.0 / 1000.0 / T * 12.0 / 1023.0
+        assert j.as_dict()["firmware_derivative_volts_per_count"] == pytest.approx(expected, rel=1e-9)
+
+
+def test_max_kd_bounds_the_tuned_derivative_gain():
+    spec = TuningSpec(joints=["joint3"], max_kd=0.65)
+    (j,) = tune_configuration(spec, verify=False).joints
+    assert j.pid.Kd <= 0.65
+    assert all(j.pid.met.values()), j.pid.met
