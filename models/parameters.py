@@ -201,6 +201,24 @@ class ServoParameters:
         return self.gear_ratio**2 * self.rotor_inertia
 
 
+@dataclass
+class ServoRegisters:
+    """MX-T firmware settings the PC writes over the bus (Protocol 1.0 control table), raw register values."""
+
+    p_gain: int = 32
+    """Address 28, 0..254; initial value 32 (ROBOTIS e-manual, MX-64T control table). Kp = P/8."""
+    i_gain: int = 0
+    """Address 27, 0..254; initial value 0 (ROBOTIS e-manual). Ki = I * 1000/2048."""
+    d_gain: int = 0
+    """Address 26, 0..254; initial value 0 (ROBOTIS e-manual). Kd = D * 4/1000."""
+    torque_limit: int = 1023
+    """Address 34, 0..1023 (1023 = 100 % of maximum torque); initial value = max torque (address 14) = 1023
+    (ROBOTIS e-manual). In position mode it caps the PWM output; in torque mode it caps the goal torque register."""
+    firmware_period_s: float = 0.001
+    """s between firmware PID updates. ASSUMED 1 kHz: ROBOTIS does not publish the MX control-loop rate; 1 kHz is
+    the order of a Cortex-M3 servo loop and equals the plant step."""
+
+
 def servo_catalog() -> dict[str, ServoParameters]:
     """The MX-T servos the arm can carry, by name."""
     return {
@@ -235,6 +253,10 @@ class ImuParameters:
     """Initial zero-rate offset. ASSUMED removed by a stationary calibration at start (datasheet: +-20 deg/s raw)."""
     gyro_bias_walk_dps: float = 0.001
     """deg/s/sqrt(s) bias random walk. ASSUMED (not in the datasheet); typical of MEMS gyros of this class."""
+    accel_bias_g: float = 0.0
+    """Initial accelerometer offset in g. ASSUMED removed by calibration at start (datasheet: +-50 mg raw)."""
+    accel_bias_walk_g: float = 0.0
+    """g/sqrt(s) accelerometer bias random walk. ASSUMED 0 (not in the datasheet; small over a 2-minute run)."""
     rate_hz: float = 100.0
     """Output rate over XBee. ASSUMED: 100 Hz fits 57.6 kbaud transparent mode with the project's framing."""
 

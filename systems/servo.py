@@ -1,0 +1,320 @@
+"""MX-T servo firmware model (paper section 2.3): the on-board PID in register units, then the DC motor.
+
+This is how "PID gains loaded onto the servos" is simulated: the firmware reads its 12-bit encoder, runs
+PWM = Kp e + Ki sum(e dt) + Kd de/dt on the error e in encoder counts (Kp = P/8, Ki = I*1000/2048,
+Kd = D*4/1000, ``idse.units.gains_from_registers``), clamps the PWM at the torque limit register (of 1023 =
+full supply) and drives the motor with V = PWM/1023 * supply. In torque (current) mode (MX-64/106 only) the PID
+is bypassed and an ideal inner current loop sets V = R i_goal + Ke N w within the supply.
+
+Timing (ASSUMED, see ``ServoRegisters.firmware_period_s``): the firmware updates at its own period; the voltage
+it computes from the encoder sample of tick k is held from tick k to k+1 (firmware state: no algebraic loop)
+while the plant's step at tick k still uses the previous value: one tick of computation delay.
+
+Everything is one C++-evaluated ``SymbolicVectorSystem`` per block (a Python callback at 1 kHz would cost more
+than the plant itself); ``Servos`` fuses firmware and motor into a single discrete system.
+"""
+
+from collections.abc import Sequence
+
+import numpy as np
+from pydrake.symbolic import if_then_else
+from pydrake.symbolic import min as smin
+from pydrake.systems.framework import Diagram, DiagramBuilder
+from pydrake.systems.primitives import MatrixGain
+
+from idse.errors import IdseError
+from idse.units import (
+    CURRENT_A_PER_UNIT,
+    ENCODER_CENTER_COUNT,
+    ENCODER_COUNTS_PER_REV,
+    FIRMWARE_PWM_FULL_SCALE,
+    SPEED_RPM_PER_UNIT,
+    VOLTAGE_V_PER_UNIT,
+    gains_from_registers,
+)
+from models.parameters import ServoParameters, ServoRegisters
+from systems.comm import BlockPorts, add_symbolic_block, clip_expression, export_ports, round_expression
+from systems.motor import _connect_torque, motor_expressions
+
+POSITION_MODE = "position"
+TORQUE_MODE = "torque"
+_TWO_PI = 2.0 * np.pi
+_COUNTS_PER_RAD = ENCODER_COUNTS_PER_REV / _TWO_PI
+_RAD_S_PER_SPEED_UNIT = SPEED_RPM_PER_UNIT * _TWO_PI / 60.0
+
+
+def _per_servo(value, n: int, name: str) -> list:
+    if isinstance(value, (list, tuple)):
+        if len(value) != n:
+            raise IdseError(f"{name}: expected {n} entries, got {len(value)}")
+        return list(value)
+    return [value] * n
+
+
+def quantize_position(angle: np.ndarray) -> np.ndarray:
+    """Joint angle (rad) to the present position register: rounded to whole counts, clipped to 0..4095."""
+    return np.clip(np.rint(ENCODER_CENTER_COUNT + np.asarray(angle) * _COUNTS_PER_RAD), 0, ENCODER_COUNTS_PER_REV - 1)
+
+
+def signed_magnitude_register(value: np.ndarray, unit: float) -> np.ndarray:
+    """A signed SI value to the MX 'bit 10 = direction' register (0..1023 CCW/positive, 1024..2047 CW/negative)."""
+    mag = np.minimum(np.rint(np.abs(value) / unit), 1023.0)
+    return mag + np.where(value < 0, 1024.0, 0.0)
+
+
+def signed_magnitude_to_si(raw: np.ndarray, unit: float) -> np.ndarray:
+    """Inverse of ``signed_magnitude_register``."""
+    raw = np.asarray(raw)
+    return np.where(raw >= 1024, -(raw - 1024), raw) * unit
+
+
+def _signed_magnitude_expression(value, unit: float):
+    """Symbolic ``signed_magnitude_register``."""
+    mag = smin(round_expression(abs(value) / unit), 1023.0)
+    return mag + if_then_else(value < 0, 1024.0, 0.0)
+
+
+class _FirmwareSpec:
+    """Validated firmware settings of n servos and the symbolic PID / current loop they define."""
+
+    def __init__(self, servos, registers, modes, goal_units, state_select=None) -> None:
+        n = self.n = len(servos)
+        if n == 0:
+            raise IdseError("servos: needs at least one servo")
+        regs = _per_servo(registers if registers is not None else ServoRegisters(), n, "registers")
+        mode_list = _per_servo(modes, n, "modes")
+        for k, (servo, mode) in enumerate(zip(servos, mode_list)):
+            if mode not in (POSITION_MODE, TORQUE_MODE):
+                raise IdseError(f"modes[{k}]: unknown mode '{mode}' (known: position, torque)")
+            if mode == TORQUE_MODE and not servo.torque_mode:
+                raise IdseError(f"modes[{k}]: torque mode needs an MX-64 or MX-106; model {servo.model_number} "
+                                "(MX-28) has none")
+        for k, reg in enumerate(regs):
+            for name, hi in (("p_gain", 254), ("i_gain", 254), ("d_gain", 254), ("torque_limit", 1023)):
+                value = getattr(reg, name)
+                if not (0 <= value <= hi):
+                    raise IdseError(f"registers[{k}].{name}: must lie in 0..{hi}, got {value}")
+        periods = {reg.firmware_period_s for reg in regs}
+        if len(periods) != 1 or not next(iter(periods)) > 0:
+            raise IdseError(f"registers.firmware_period_s: all servos must share one positive period, got {periods}")
+        if goal_units not in ("rad", "counts"):
+            raise IdseError(f"goal_units: must be 'rad' or 'counts', got '{goal_units}'")
+        self.period = next(iter(periods))
+        self.servos, self.registers, self.modes, self.goal_units = list(servos), regs, mode_list, goal_units
+        self.torque = [m == TORQUE_MODE for m in mode_list]
+        self.inputs = ([("goal_position", n)] if not all(self.torque) else []) + \
+                      ([("goal_current", n)] if any(self.torque) else [])
+        self.state_spec = ("joint_state", 2 * n) if state_select is None else ("joint_state", *state_select)
+        self.inputs.append(self.state_spec)
+
+    def dynamics(self, u, x) -> list:
+        """Next firmware state [integral (count s), previous error (count), voltage (V)], 3n expressions."""
+        n, dt = self.n, self.period
+        q, w = u["joint_state"][:n], u["joint_state"][n:]
+        dyn: list = [None] * (3 * n)
+        for k, (servo, reg) in enumerate(zip(self.servos, self.registers)):
+            vs = servo.supply_voltage
+            if self.torque[k]:
+                cap = float(min(reg.torque_limit, 1023))
+                units = clip_expression(round_expression(u["goal_current"][k] / CURRENT_A_PER_UNIT), -cap, cap)
+                v = clip_expression(servo.resistance * CURRENT_A_PER_UNIT * units
+                                    + servo.back_emf_constant * servo.gear_ratio * w[k], -vs, vs)
+                dyn[k], dyn[n + k], dyn[2 * n + k] = 0.0 * x[k], 0.0 * x[n + k], v
+                continue
+            kp, ki, kd = gains_from_registers(reg.p_gain, reg.i_gain, reg.d_gain)
+            lim = float(reg.torque_limit)
+            counts = clip_expression(round_expression(ENCODER_CENTER_COUNT + q[k] * _COUNTS_PER_RAD), 0, 4095)
+            g = u["goal_position"][k]
+            goal = clip_expression(round_expression(
+                g if self.goal_units == "counts" else ENCODER_CENTER_COUNT + g * _COUNTS_PER_RAD), 0, 4095)
+            e = goal - counts
+            integ = clip_expression(x[k] + e * dt, -lim / ki, lim / ki) if ki > 0 else 0.0 * x[k]
+            pwm = clip_expression(kp * e + ki * integ + (kd / dt) * (e - x[n + k]), -lim, lim)
+            dyn[k], dyn[n + k], dyn[2 * n + k] = integ, e, pwm * (vs / FIRMWARE_PWM_FULL_SCALE)
+        return dyn
+
+
+class ServoFirmware(Diagram):
+    """The MX-T firmware of n servos, vectorized: goal + measured joint state in, motor voltage out.
+
+    Constructor: ``ServoFirmware(servos, registers=None, modes="position", goal_units="rad")``;
+    ``registers`` one ``ServoRegisters`` or one per servo (all with the same ``firmware_period_s``), ``modes``
+    "position" / "torque" or one per servo (torque mode on an MX-28 raises IdseError), ``goal_units`` "rad"
+    (rounded to whole counts as the bus would) or "counts" (the raw goal position register).
+
+    Input ports: ``goal_position`` (n; present unless every servo is in torque mode), ``goal_current`` (n, A;
+    present if any servo is in torque mode; rounded to 4.5 mA units, capped at the torque limit register),
+    ``joint_state`` (2n: true joint angles then velocities, SI). Goal entries of servos in the other mode are
+    ignored. Output port: ``voltage`` (n, V, to ``DcMotors``; firmware state, no direct feedthrough).
+    State per servo: integral of the count error (count s; clamped so the I term alone stays within the PWM limit:
+    anti-windup), previous count error, output voltage.
+    """
+
+    def __init__(self, servos: Sequence[ServoParameters],
+                 registers: ServoRegisters | Sequence[ServoRegisters] | None = None,
+                 modes: str | Sequence[str] = POSITION_MODE, goal_units: str = "rad") -> None:
+        super().__init__()
+        spec = self.spec = _FirmwareSpec(servos, registers, modes, goal_units)
+        self.period = spec.period
+        n = spec.n
+
+        def build(u, x):
+            return [("voltage", list(x[2 * n:]))], spec.dynamics(u, x)
+
+        builder = DiagramBuilder()
+        export_ports(builder, *add_symbolic_block(builder, "servo_firmware", spec.inputs, build, 3 * n, spec.period))
+        builder.BuildInto(self)
+
+
+def _register_rows(servos, q, w, v) -> dict[str, list]:
+    """Symbolic present_* register values (raw and SI) of n servos."""
+    rows: dict[str, list] = {name: [] for name in (
+        "present_position_raw", "present_speed_raw", "present_load_raw", "present_current_raw",
+        "present_voltage_raw", "present_position", "present_speed", "present_current")}
+    for k, s in enumerate(servos):
+        counts = clip_expression(round_expression(ENCODER_CENTER_COUNT + q[k] * _COUNTS_PER_RAD), 0, 4095)
+        speed_units = smin(round_expression(abs(w[k]) / _RAD_S_PER_SPEED_UNIT), 1023.0)
+        i = clip_expression((v[k] - s.back_emf_constant * s.gear_ratio * w[k]) / s.resistance,
+                            -s.stall_current, s.stall_current)
+        i_units = clip_expression(round_expression(i / CURRENT_A_PER_UNIT), -2048.0, 2047.0)
+        rows["present_position_raw"].append(counts)
+        rows["present_speed_raw"].append(speed_units + if_then_else(w[k] < 0, 1024.0, 0.0))
+        rows["present_load_raw"].append(
+            _signed_magnitude_expression(v[k] * (FIRMWARE_PWM_FULL_SCALE / s.supply_voltage), 1.0))
+        rows["present_current_raw"].append(2048.0 + i_units)
+        rows["present_voltage_raw"].append(0.0 * v[k] + float(np.rint(s.supply_voltage / VOLTAGE_V_PER_UNIT)))
+        rows["present_position"].append((counts - ENCODER_CENTER_COUNT) / _COUNTS_PER_RAD)
+        rows["present_speed"].append(speed_units * _RAD_S_PER_SPEED_UNIT * if_then_else(w[k] < 0, -1.0, 1.0))
+        rows["present_current"].append(i_units * CURRENT_A_PER_UNIT)
+    return rows
+
+
+REGISTER_PORTS = ("present_position_raw", "present_speed_raw", "present_load_raw", "present_current_raw",
+                  "present_voltage_raw", "present_position", "present_speed", "present_current")
+"""Output ports of ``ServoRegisterReader`` (and ``Servos``)."""
+
+
+def _add_register_reader(builder: DiagramBuilder, servos, state_spec=None) -> tuple[dict, dict]:
+    n = len(servos)
+
+    def build(u, _x):
+        js = u["joint_state"]
+        return list(_register_rows(servos, js[:n], js[n:], u["voltage"]).items()), None
+
+    state_spec = state_spec or ("joint_state", 2 * n)
+    return add_symbolic_block(builder, "servo_registers", [state_spec, ("voltage", n)], build)
+
+
+class ServoRegisterReader(Diagram):
+    """What a READ of the servos' present_* registers returns, from the joint state and the motor voltage.
+
+    Constructor: ``ServoRegisterReader(servos)``. Input ports: ``joint_state`` (2n, SI), ``voltage`` (n, V).
+    Output ports (evaluated only when read; put a ``SampleAndHold`` at the bus rate behind them): raw
+    ``present_position_raw`` (counts), ``present_speed_raw`` (0.114 rpm units, bit 10 = direction),
+    ``present_load_raw`` (PWM duty in 1/1023, bit 10 = direction), ``present_current_raw`` (2048 + i/4.5 mA),
+    ``present_voltage_raw`` (0.1 V), and SI ``present_position`` (rad, quantized), ``present_speed`` (rad/s,
+    quantized), ``present_current`` (A, quantized). ASSUMED: present speed is the true speed at register
+    resolution (the firmware's own estimate is unpublished); present load is the PWM duty; the current is
+    (V - Ke N w)/R clamped at the stall current (the MX-28 has no current register; it is reported anyway).
+    """
+
+    def __init__(self, servos: Sequence[ServoParameters]) -> None:
+        super().__init__()
+        builder = DiagramBuilder()
+        export_ports(builder, *_add_register_reader(builder, servos))
+        builder.BuildInto(self)
+
+
+def add_servo_leaves(
+    builder: DiagramBuilder,
+    servos: Sequence[ServoParameters],
+    registers: ServoRegisters | Sequence[ServoRegisters] | None = None,
+    modes: str | Sequence[str] = POSITION_MODE,
+    goal_units: str = "rad",
+    current_limits: float | Sequence[float] | None = None,
+    joint_state_source=None,
+    state_select=None,
+    with_registers: bool = True,
+) -> BlockPorts:
+    """Add the ``Servos`` leaves flat into ``builder`` (arguments as ``Servos``); returns its ports.
+
+    With ``joint_state_source`` (an output port) the joint state is wired from it and no ``joint_state`` input
+    is returned; otherwise one ``joint_state`` input port feeds both the PID and the register reader.
+    ``state_select`` = (width, indices): the joint state is read from a wider vector (e.g. the plant state).
+    ``with_registers`` False leaves out the present_* register reader (three leaves fewer in the loop).
+    """
+    spec = _FirmwareSpec(servos, registers, modes, goal_units, state_select)
+    n = spec.n
+    limits = np.broadcast_to(np.asarray(
+        current_limits if current_limits is not None else [s.stall_current for s in servos], dtype=float), (n,))
+
+    def build(u, x):
+        w = u["joint_state"][n:]
+        rows: dict[str, list] = {"torque": [], "current": [], "voltage": list(x[2 * n:])}
+        for k, servo in enumerate(servos):
+            tau, i, _ = motor_expressions(servo, x[2 * n + k], w[k], float(limits[k]), servo.supply_voltage)
+            rows["torque"].append(tau)
+            rows["current"].append(i)
+        return list(rows.items()), spec.dynamics(u, x)
+
+    in_ports, out_ports = add_symbolic_block(builder, "servos", spec.inputs, build, 3 * n, spec.period)
+    source = joint_state_source
+    if source is None:
+        split = builder.AddSystem(MatrixGain(np.eye(spec.state_spec[1])))  # one input feeding PID and registers
+        source = split.get_output_port()
+    builder.Connect(source, in_ports["joint_state"])
+    reg_out = {}
+    if with_registers:
+        reg_in, reg_out = _add_register_reader(builder, servos, spec.state_spec)
+        builder.Connect(source, reg_in["joint_state"])
+        builder.Connect(out_ports["voltage"], reg_in["voltage"])
+    if joint_state_source is None:
+        in_ports["joint_state"] = split.get_input_port()
+    else:
+        del in_ports["joint_state"]
+    return BlockPorts(in_ports, {**out_ports, **reg_out})
+
+
+class Servos(Diagram):
+    """n MX-T servos, firmware PID -> DC motor, fused into one discrete C++-evaluated system (plus a register reader).
+
+    Constructor: ``Servos(servos, registers=None, modes="position", goal_units="rad", current_limits=None)``
+    (the first four as ``ServoFirmware``; ``current_limits`` as ``DcMotors``; the motor inductance is neglected
+    here: L/R is far below the firmware period). Input ports: ``goal_position`` and/or ``goal_current`` (as
+    ``ServoFirmware``), ``joint_state`` (2n, [q; v] of the servo joints, SI). Output ports: ``torque`` (n, N m,
+    to a plant whose joints carry the back-EMF damping, ``systems.motor.apply_back_emf_damping``), ``current``
+    (n, A, motor current), ``voltage`` (n, V, firmware output), and the ``ServoRegisterReader`` ports.
+    ``add_servos`` adds the same block flat and wires it to a plant.
+    """
+
+    def __init__(
+        self,
+        servos: Sequence[ServoParameters],
+        registers: ServoRegisters | Sequence[ServoRegisters] | None = None,
+        modes: str | Sequence[str] = POSITION_MODE,
+        goal_units: str = "rad",
+        current_limits: float | Sequence[float] | None = None,
+    ) -> None:
+        super().__init__()
+        self.spec = _FirmwareSpec(servos, registers, modes, goal_units)
+        self.period = self.spec.period
+        builder = DiagramBuilder()
+        ports = add_servo_leaves(builder, servos, registers, modes, goal_units, current_limits)
+        export_ports(builder, ports.inputs, ports.outputs)
+        builder.BuildInto(self)
+
+
+def add_servos(builder: DiagramBuilder, handles, servos: Sequence[ServoParameters], **kwargs) -> BlockPorts:
+    """Add the ``Servos`` block flat, wired to the plant of ``handles`` (joint state in, torque out).
+
+    Goal inputs are left to the caller (``ports.input("goal_position")`` / ``"goal_current"``). The plant must
+    carry the back-EMF damping (``systems.motor.add_motorized_plant_to_builder``). Keyword arguments go to
+    ``Servos``.
+    """
+    plant = handles.plant
+    nx = plant.num_positions() + plant.num_velocities()
+    select = (nx, np.concatenate([handles.joint_q, plant.num_positions() + handles.joint_v]))
+    ports = add_servo_leaves(builder, servos, joint_state_source=plant.get_state_output_port(), state_select=select,
+                             **kwargs)
+    _connect_torque(builder, handles, ports.output("torque"))
+    return ports
