@@ -2,6 +2,7 @@
 
 import argparse
 import importlib
+import logging
 import sys
 
 from idse.errors import IdseError
@@ -28,6 +29,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    # Drake's INFO lines (e.g. "Meshcat listening ...") are not for users; the command prints what matters.
+    logging.getLogger("drake").setLevel(logging.WARNING)
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

@@ -87,7 +87,8 @@ def loads_typed(text: str, schema: type[T], defaults: T | None = None, source: s
     _check(data, schema, "")
     try:
         return yaml_load_typed(
-            schema=schema, data=yaml.safe_dump(data), defaults=defaults if defaults is not None else schema()
+            schema=schema, data=yaml.safe_dump(data), defaults=defaults if defaults is not None else schema(),
+            retain_map_defaults=False,
         )
     except (RuntimeError, ValueError, TypeError) as e:
         raise IdseError(f"{source}: {str(e).splitlines()[0]}") from None

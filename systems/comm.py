@@ -333,3 +333,16 @@ def initialize_holds(diagram: Diagram, root_context, values: dict) -> None:
                 count += _upstream(owner, system, index, value, root_context)
         if count == 0:
             raise IdseError(f"initialize_holds: port '{name}' reaches no hold or latch")
+
+
+def initialize_holds_at_ports(diagram: Diagram, root_context, inputs: list, outputs: list) -> None:
+    """``initialize_holds`` for ports of leaves added flat into ``diagram``: (InputPort, value) pairs start the
+    holds they feed, (OutputPort, value) pairs the hold or latch producing them."""
+    for port, value in inputs:
+        value = np.atleast_1d(np.asarray(value, dtype=float))
+        if _downstream(diagram, port.get_system(), port.get_index(), value, root_context) == 0:
+            raise IdseError(f"initialize_holds: input '{port.get_name()}' reaches no hold or latch")
+    for port, value in outputs:
+        value = np.atleast_1d(np.asarray(value, dtype=float))
+        if _upstream(diagram, port.get_system(), port.get_index(), value, root_context) == 0:
+            raise IdseError(f"initialize_holds: output '{port.get_name()}' comes from no hold or latch")

@@ -30,7 +30,7 @@ from pydrake.symbolic import MakeVectorVariable, if_then_else, logical_and, logi
 from pydrake.symbolic import max as smax
 from pydrake.symbolic import min as smin
 from pydrake.systems.framework import BasicVector, Diagram, DiagramBuilder, LeafSystem
-from pydrake.systems.primitives import Multiplexer, SymbolicVectorSystem
+from pydrake.systems.primitives import MatrixGain, Multiplexer, SymbolicVectorSystem
 
 from idse.errors import IdseError
 from idse.units import firmware_gain_to_si, gains_from_registers, registers_from_gains, si_gain_to_firmware
@@ -185,8 +185,11 @@ def firmware_registers_from_si(kp, ki, kd, supply_voltage=12.0) -> tuple[np.ndar
     return regs, realized, err
 
 
-class FirmwarePid(ControllerPorts):
+class FirmwarePid(Diagram):
     """Servo-firmware PID scheme: ``arm.command`` is the goal position q_ref; the gains live in the servos.
+
+    Built of C++ primitives (a Multiplexer of the four inputs and a selecting MatrixGain): a Python LeafSystem
+    in the 1 ms loop would cost about 10 us per plant step for what is a pass-through.
 
     ``firmware_registers`` (n, 3) holds the P, I, D register values (0..254) the station's servo model (or the
     hardware) loads; ``firmware_gains_si`` the SI gains those integers realize; ``register_error`` the relative
@@ -216,16 +219,21 @@ class FirmwarePid(ControllerPorts):
             n = kp_arr.size
             volts = _vector("supply_voltage", supply_voltage, n)
             regs, realized, err = firmware_registers_from_si(kp_arr, _vector("ki", ki, n), _vector("kd", kd, n), volts)
-        super().__init__(n)
+        super().__init__()
+        self.n = n
         self.firmware_registers = regs
         self.firmware_gains_si = realized
         self.register_error = err
         self.supply_voltage = volts
-        self.DeclareVectorOutputPort(OUTPUT_NAME, n, self._output,
-                                     prerequisites_of_calc={self.q_ref_port.ticket()})
-
-    def _output(self, context, output: BasicVector) -> None:
-        output.SetFromVector(self.q_ref_port.Eval(context))
+        builder = DiagramBuilder()
+        mux = builder.AddNamedSystem("inputs", Multiplexer([n] * 4))
+        for k, name in enumerate(INPUT_NAMES):
+            builder.ExportInput(mux.get_input_port(k), name)
+        pick = builder.AddNamedSystem("goal_position", MatrixGain(np.hstack([np.eye(n), np.zeros((n, 3 * n))])))
+        builder.Connect(mux.get_output_port(), pick.get_input_port())
+        builder.ExportOutput(pick.get_output_port(), OUTPUT_NAME)
+        builder.BuildInto(self)
+        self.set_name("firmware_pid")
 
 
 class ComputedTorque(ControllerPorts):

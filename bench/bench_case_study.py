@@ -1,0 +1,83 @@
+"""Benchmark: the instrumented case study against a bare plant + Drake PidController, same model and duration.
+
+Both loops run the case_study plant (1 ms discrete) along the same planned joint trajectory for the same
+simulated time; only ``Simulator.AdvanceTo`` is timed (building is reported separately). Target: ratio <= 1.5.
+"""
+
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.controllers import PidController
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import MatrixGain, TrajectorySource
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from diagrams.run import build_run, initialize, plan_for  # noqa: E402
+from diagrams.scenario import load_scenario  # noqa: E402
+from models.configurations import load_parameters  # noqa: E402
+from models.plant import add_plant_to_builder  # noqa: E402
+from systems.motor import joint_state_selector  # noqa: E402
+
+REPEATS = 3
+
+
+def baseline_seconds(scenario, plan, params) -> float:
+    """Bare MultibodyPlant + C++ PidController tracking the plan's joint trajectory."""
+    builder = DiagramBuilder()
+    handles, _ = add_plant_to_builder(builder, params, scenario.plant_time_step_s)
+    plant = handles.plant
+    n = len(handles.joint_names)
+    traj = plan.joint_trajectory(hold_s=scenario.end_time - plan.duration + 1.0)
+    ref = builder.AddSystem(TrajectorySource(traj, output_derivative_order=1))
+    pid = builder.AddSystem(PidController(np.full(n, 20.0), np.full(n, 1.0), np.full(n, 2.0)))
+    sel = builder.AddSystem(MatrixGain(joint_state_selector(handles)))
+    builder.Connect(plant.get_state_output_port(), sel.get_input_port())
+    builder.Connect(sel.get_output_port(), pid.get_input_port_estimated_state())
+    builder.Connect(ref.get_output_port(), pid.get_input_port_desired_state())
+    builder.Connect(pid.get_output_port_control(), plant.get_actuation_input_port())
+    diagram = builder.Build()
+    sim = Simulator(diagram)
+    pctx = plant.GetMyMutableContextFromRoot(sim.get_mutable_context())
+    plant.SetPositions(pctx, handles.positions(plan.base[0], plan.q[0]))
+    sim.Initialize()
+    start = time.perf_counter()
+    sim.AdvanceTo(scenario.end_time)
+    return time.perf_counter() - start
+
+
+def instrumented_seconds(scenario) -> tuple[float, float]:
+    """(build seconds, AdvanceTo seconds) of the full instrumented case study, no rendering or Meshcat."""
+    start = time.perf_counter()
+    run = build_run(scenario, meshcat=None)
+    sim = initialize(run)
+    built = time.perf_counter() - start
+    start = time.perf_counter()
+    sim.AdvanceTo(scenario.end_time)
+    return built, time.perf_counter() - start
+
+
+def main() -> int:
+    scenario = load_scenario(None, ["outputs.replay=false", "outputs.plots=false", "outputs.diagram_svg=false"])
+    params = load_parameters(scenario.config)
+    plan = plan_for(scenario, params)
+    base, inst, build = [], [], []
+    for _ in range(REPEATS):
+        base.append(baseline_seconds(scenario, plan, params))
+        b, s = instrumented_seconds(scenario)
+        build.append(b)
+        inst.append(s)
+    tb, ti = min(base), min(inst)
+    print(f"case study, {scenario.end_time:.1f} s simulated, best of {REPEATS}")
+    print(f"  baseline (plant + PidController)  {tb:.3f} s   realtime x{scenario.end_time / tb:.1f}")
+    print(f"  instrumented case study           {ti:.3f} s   realtime x{scenario.end_time / ti:.1f}")
+    print(f"  build (plan, tune, diagrams)      {min(build):.3f} s")
+    print(f"  ratio instrumented / baseline     {ti / tb:.2f}   (target <= 1.5)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

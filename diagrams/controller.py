@@ -1,0 +1,90 @@
+"""The controller diagram, the same in simulation and on hardware: reference source then joint controller.
+
+Inputs ``arm.position_measured`` and ``arm.velocity_estimated``; output ``arm.command``; its ``command_mode``
+tells the station what the command means (V, rad or A).
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.systems.framework import Diagram, DiagramBuilder
+from pydrake.systems.primitives import Demultiplexer, TrajectorySource
+
+from diagrams.closed_loop import PortSet
+from diagrams.ports import CONTROLLER_OUTPUT
+from diagrams.scenario import Scenario
+from models.parameters import ArmParameters
+from systems.controllers import check_controller_ports, make_controller
+
+
+@dataclass
+class ControllerDiagram:
+    diagram: Diagram | None
+    """Its own Diagram, or None when added flat into a closed loop."""
+    command_mode: str
+    firmware_registers: np.ndarray | None
+    """(n, 3) P, I, D registers the servos carry (position mode), or None."""
+
+
+def scheme_settings(scenario: Scenario, params: ArmParameters, joint_names: list[str], gains: dict) -> dict:
+    """Constructor settings of the chosen scheme from the scenario and the per-joint SI gains."""
+    from systems.motor import servos_for_joints
+
+    servos = servos_for_joints(params, joint_names)
+    kp = [gains[j]["Kp"] for j in joint_names]
+    ki = [gains[j]["Ki"] for j in joint_names]
+    kd = [gains[j]["Kd"] for j in joint_names]
+    supply = [s.supply_voltage for s in servos]
+    scheme = scenario.controller.scheme
+    if scheme == "digital_pid":
+        return dict(kp=kp, ki=ki, kd=kd, supply_voltage=supply, period=scenario.controller.period_s,
+                    derivative_filter_s=scenario.tuning.derivative_filter_s)
+    if scheme == "firmware_pid":
+        return dict(kp=kp, ki=ki, kd=kd, supply_voltage=supply)
+    if scheme == "computed_torque":
+        return dict(params=params, kp=scenario.controller.computed_torque_kp,
+                    kd=scenario.controller.computed_torque_kd, period=scenario.controller.period_s)
+    return {}
+
+
+def make_controller_diagram(scenario: Scenario, params: ArmParameters, plan, gains: dict,
+                            hold_s: float) -> ControllerDiagram:
+    """The controller as its own Diagram (what the hardware station is driven by)."""
+    builder = DiagramBuilder()
+    ports = PortSet(builder, flat=False)
+    controller = add_controller(builder, ports, scenario, params, plan, gains, hold_s)
+    controller.diagram = builder.Build()
+    controller.diagram.set_name("controller")
+    return controller
+
+
+def add_controller(builder: DiagramBuilder, ports: PortSet, scenario: Scenario, params: ArmParameters, plan,
+                   gains: dict, hold_s: float) -> ControllerDiagram:
+    """Plan source (offline TrajectorySource or the online GjmPlanner) feeding the chosen scheme."""
+    joint_names = list(plan.joint_names)
+    n = len(joint_names)
+    if scenario.controller.plan_source == "gjm_online":
+        from systems.gjm_planner import GjmPlanner
+
+        source = builder.AddNamedSystem("gjm_planner", GjmPlanner(params, scenario.trajectory,
+                                                                  period=scenario.controller.planner_period_s))
+        q_ref, qd_ref = source.GetOutputPort("q_ref"), source.GetOutputPort("qd_ref")
+    else:
+        traj = plan.joint_trajectory(hold_s=hold_s)
+        source = builder.AddNamedSystem("plan_source", TrajectorySource(traj, output_derivative_order=1))
+        split = builder.AddNamedSystem("plan_split", Demultiplexer([n, n]))
+        builder.Connect(source.get_output_port(), split.get_input_port())
+        q_ref, qd_ref = split.get_output_port(0), split.get_output_port(1)
+    settings = scheme_settings(scenario, params, joint_names, gains)
+    controller = make_controller(scenario.controller.scheme, **settings)
+    check_controller_ports(controller, n)
+    builder.AddNamedSystem(scenario.controller.scheme, controller)
+    builder.Connect(q_ref, controller.GetInputPort("q_ref"))
+    builder.Connect(qd_ref, controller.GetInputPort("qd_ref"))
+    for name in ("arm.position_measured", "arm.velocity_estimated"):
+        ports.export_input(controller.GetInputPort(name), name)
+    ports.export_output(q_ref, "q_ref")
+    ports.export_output(qd_ref, "qd_ref")
+    ports.export_output(controller.GetOutputPort(CONTROLLER_OUTPUT), CONTROLLER_OUTPUT)
+    registers = getattr(controller, "firmware_registers", None)
+    return ControllerDiagram(None, controller.command_mode, None if registers is None else np.asarray(registers))

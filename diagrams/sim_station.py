@@ -1,0 +1,169 @@
+"""The sim station: the MultibodyPlant of the free-base arm with its instrumentation (paper sections 3.2-3.3).
+
+It exports exactly the ports of ``diagrams.ports`` (the hardware station exports the same), so the controller
+diagram cannot tell the two apart. Ground truth for logs is recorded by loggers inside the station, not exported.
+
+Command path: ``arm.command`` -> bus hold/delay -> servo firmware PID (position mode) or torque-mode current
+loop (current mode) or the motor terminals (voltage mode) -> DC motors -> plant actuation.
+Measurement path: plant state -> 12-bit encoder and present-speed/current registers -> bus hold/delay ->
+``arm.*``; base mark -> camera rate/latency/pixel model -> ``base.mark_position``; IMUs -> ``imu_*``.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.geometry import Meshcat
+from pydrake.systems.framework import Diagram, DiagramBuilder
+from pydrake.systems.primitives import LogVectorOutput, MatrixGain, VectorLogSink
+
+from diagrams.closed_loop import PortSet
+from diagrams.ports import STATION_INPUTS, STATION_OUTPUTS
+from diagrams.scenario import Scenario
+from idse.errors import IdseError
+from models.parameters import ArmParameters, ServoRegisters
+from models.plant import ArmHandles
+from systems.comm import add_sample_and_hold
+from systems.motor import add_dc_motors, add_motorized_plant_to_builder, joint_state_selector
+from systems.servo import TORQUE_MODE, add_servos
+
+COMMAND_MODES = ("voltage", "position", "current")
+
+
+@dataclass
+class SimStation:
+    """The built station and what a run needs from inside it."""
+
+    diagram: Diagram | None
+    """The station's own Diagram, or None when its parts were added flat into a closed loop."""
+    handles: ArmHandles
+    params: ArmParameters
+    command_mode: str
+    state_log: VectorLogSink
+    """Plant state [q; v] at the log period."""
+    voltage_log: VectorLogSink
+    current_log: VectorLogSink
+    visualizer: object | None = None
+    meshcat: Meshcat | None = None
+    ports: PortSet | None = None
+    """The station's named ports (leaf ports when built flat)."""
+
+    @property
+    def plant(self):
+        return self.handles.plant
+
+
+def _registers(firmware_registers: np.ndarray | None, n: int) -> list[ServoRegisters]:
+    if firmware_registers is None:
+        return [ServoRegisters() for _ in range(n)]
+    regs = np.asarray(firmware_registers, dtype=int).reshape(n, 3)
+    return [ServoRegisters(p_gain=int(p), i_gain=int(i), d_gain=int(d)) for p, i, d in regs]
+
+
+def make_sim_station(scenario: Scenario, params: ArmParameters, command_mode: str,
+                     firmware_registers: np.ndarray | None = None, meshcat: Meshcat | None = None) -> SimStation:
+    """The sim station diagram for ``scenario`` whose ``arm.command`` means ``command_mode`` (V, rad or A)."""
+    builder = DiagramBuilder()
+    ports = PortSet(builder, flat=False)
+    station = add_sim_station(builder, ports, scenario, params, command_mode, firmware_registers, meshcat)
+    station.diagram = builder.Build()
+    station.diagram.set_name("sim_station")
+    return station
+
+
+def add_sim_station(builder: DiagramBuilder, ports: PortSet, scenario: Scenario, params: ArmParameters,
+                    command_mode: str, firmware_registers: np.ndarray | None = None,
+                    meshcat: Meshcat | None = None) -> SimStation:
+    """Add the sim station's parts to ``builder``, naming its ports in ``ports`` (exported or kept flat)."""
+    if command_mode not in COMMAND_MODES:
+        raise IdseError(f"controller: command mode must be one of {', '.join(COMMAND_MODES)}, got '{command_mode}'")
+    inst = scenario.instrumentation
+    bus = inst.bus
+    handles, scene_graph, servos = add_motorized_plant_to_builder(builder, params, scenario.plant_time_step_s)
+    plant = handles.plant
+    plant.set_name("plant")
+    n = len(handles.joint_names)
+    log_period = scenario.outputs.log_period_s
+
+    # Command path.
+    if inst.enabled:
+        cmd_hold = add_sample_and_hold(builder, n, bus.period_s, bus.command_delay_samples)
+        ports.export_input(cmd_hold.input("u"), "arm.command")
+        command = cmd_hold.output("y")
+    else:
+        command = None
+    if command_mode == "voltage":
+        actuator = add_dc_motors(builder, handles, servos)
+        target = actuator.input("voltage")
+        voltage_port = actuator.output("voltage_applied")
+    else:
+        modes = TORQUE_MODE if command_mode == "current" else "position"
+        actuator = add_servos(builder, handles, servos, registers=_registers(firmware_registers, n), modes=modes,
+                              with_registers=False)
+        target = actuator.input("goal_current" if command_mode == "current" else "goal_position")
+        voltage_port = actuator.output("voltage")
+    if command is None:
+        ports.export_input(target, "arm.command")
+    else:
+        builder.Connect(command, target)
+    current_port = actuator.output("current")
+
+    # Measurement path.
+    add_measurements(builder, ports, scenario, params, handles, current_port)
+
+    state_log = LogVectorOutput(plant.get_state_output_port(), builder, log_period)
+    state_log.set_name("truth_state_log")
+    voltage_log = LogVectorOutput(voltage_port, builder, log_period)
+    voltage_log.set_name("truth_voltage_log")
+    current_log = LogVectorOutput(current_port, builder, log_period)
+    current_log.set_name("truth_current_log")
+
+    visualizer = None
+    if meshcat is not None:
+        from idse.report.replay import add_meshcat_visualizer
+
+        visualizer = add_meshcat_visualizer(builder, scene_graph, meshcat)
+    if set(ports.outputs) != set(STATION_OUTPUTS) or set(ports.inputs) != set(STATION_INPUTS):
+        raise AssertionError(f"sim station ports {sorted(ports.inputs)} -> {sorted(ports.outputs)} differ from "
+                             "diagrams.ports")
+    return SimStation(None, handles, params, command_mode, state_log, voltage_log, current_log, visualizer,
+                      meshcat, ports)
+
+
+def add_measurements(builder: DiagramBuilder, ports: PortSet, scenario: Scenario, params: ArmParameters,
+                     handles: ArmHandles, current_port) -> None:
+    """Encoders, present speed and current through the bus; camera and IMUs; all exported by their port names."""
+    from systems import sensors
+
+    inst = scenario.instrumentation
+    bus = inst.bus
+    plant = handles.plant
+    n = len(handles.joint_names)
+    select = builder.AddNamedSystem("joint_state_truth", MatrixGain(joint_state_selector(handles)))
+    builder.Connect(plant.get_state_output_port(), select.get_input_port())
+    if inst.enabled:
+        joint_meas = sensors.add_joint_measurements(
+            builder, select.get_output_port(), current_port, n, bus,
+            quantize=inst.encoder_quantization,
+        )
+        for name in ("arm.position_measured", "arm.velocity_estimated", "arm.current_measured"):
+            ports.export_output(joint_meas[name], name)
+    else:
+        split_q = builder.AddNamedSystem("ideal_q", MatrixGain(np.hstack([np.eye(n), np.zeros((n, n))])))
+        split_v = builder.AddNamedSystem("ideal_v", MatrixGain(np.hstack([np.zeros((n, n)), np.eye(n)])))
+        builder.Connect(select.get_output_port(), split_q.get_input_port())
+        builder.Connect(select.get_output_port(), split_v.get_input_port())
+        ports.export_output(split_q.get_output_port(), "arm.position_measured")
+        ports.export_output(split_v.get_output_port(), "arm.velocity_estimated")
+        ports.export_output(current_port, "arm.current_measured")
+    camera = sensors.add_camera_measurement(builder, handles, params, inst.camera, ideal=not inst.enabled,
+                                            noise=inst.sensor_noise, seed=scenario.seed)
+    ports.export_output(camera, "base.mark_position")
+    mounts = {"imu_base": "base", "imu_ee": "link6"}
+    if inst.enabled:
+        imus = sensors.add_imus(builder, handles, mounts, inst.imu, noise=inst.sensor_noise, seed=scenario.seed + 1,
+                                delay_samples=bus.measurement_delay_samples)
+    else:
+        imus = {m: sensors.add_imu(builder, handles, body, inst.imu, name=m, ideal=True) for m, body in mounts.items()}
+    for mount, imu in imus.items():
+        ports.export_output(imu["gyro"], f"{mount}.gyro")
+        ports.export_output(imu["accel"], f"{mount}.accel")

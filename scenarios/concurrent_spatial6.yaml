@@ -1,0 +1,19 @@
+# Concurrent base-arm motion control (paper Eq. 4) with all six joints: the end-effector point moves 10 cm along
+# -x in the plane while the base translates 1 cm along +y and turns 0.1 rad.
+# The end-effector point lies on joint 6's axis, so joint 6 cannot move it: the task is EE x, y plus base x, y,
+# yaw (five rows, six joints, resolved by the GJM pseudo-inverse). The base-translation rows are small by nature
+# (the base moves by the arm's mass ratio times a lever arm, a few cm per rad), hence the lower singularity
+# threshold of this scenario.
+name: concurrent_spatial6
+config: spatial6
+trajectory:
+  mode: concurrent
+  ee_task: xy
+  path: {kind: line, direction: [-1.0, 0.0, 0.0], length: 0.1}
+  duration_s: 10.0
+  start_joints: {joint2: 0.6, joint3: 1.4, joint4: 1.0, joint5: -1.0}
+  base: {displacement: [0.0, 0.01], rotation: 0.1}
+  preview: {singular_threshold: 0.005}
+controller:
+  scheme: digital_pid      # PC-side PID at the servo rate, voltage mode
+settle_s: 1.0

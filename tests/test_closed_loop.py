@@ -1,0 +1,215 @@
+"""System-level tests of the closed loop: real diagrams, real simulations, the real `idse` command."""
+
+import json
+import os
+import signal
+import subprocess
+import time
+import urllib.request
+
+import numpy as np
+import pytest
+
+from diagrams.closed_loop import input_port_names, make_closed_loop, output_port_names
+from diagrams.controller import make_controller_diagram
+from diagrams.ports import CONTROLLER_INPUTS, STATION_INPUTS, STATION_OUTPUTS
+from diagrams.run import build_run, gains_for, initialize, plan_for, run_log, simulate
+from diagrams.scenario import load_scenario
+from diagrams.sim_station import make_sim_station
+from idse.report.logs import read_csv
+from models.configurations import load_parameters
+from tests.conftest import IDSE, REPO, assert_one_line_error, run_idse
+
+EXAMPLES = sorted(p for p in (REPO / "scenarios").glob("*.yaml") if not p.name.startswith("plan_"))
+SHORT = ["outputs.replay=false", "outputs.plots=false", "outputs.diagram_svg=false"]
+
+
+@pytest.fixture(scope="module")
+def case_study_run(tmp_path_factory):
+    """The full case study through the command line, once for the module."""
+    out = tmp_path_factory.mktemp("case_study")
+    proc = run_idse("case-study", "--out", str(out), "--quiet")
+    assert proc.returncode == 0, proc.stderr
+    return out, proc
+
+
+@pytest.mark.parametrize("scheme", ["firmware_pid", "digital_pid", "computed_torque"])
+def test_sim_station_exports_exactly_the_station_port_names(scheme):
+    scenario = load_scenario(None, [f"controller.scheme={scheme}"])
+    params = load_parameters(scenario.config)
+    plan = plan_for(scenario, params)
+    gains, _ = gains_for(scenario, params, plan)
+    controller = make_controller_diagram(scenario, params, plan, gains, hold_s=1.0)
+    station = make_sim_station(scenario, params, controller.command_mode, controller.firmware_registers)
+    assert output_port_names(station.diagram) == set(STATION_OUTPUTS)
+    assert input_port_names(station.diagram) == set(STATION_INPUTS)
+    assert input_port_names(controller.diagram) <= set(CONTROLLER_INPUTS)
+    loop = make_closed_loop(station.diagram, controller.diagram)
+    assert loop.num_input_ports() == 0
+
+
+def test_flat_and_nested_closed_loops_give_the_same_motion():
+    scenario = load_scenario(None, ["duration_s=1.0", *SHORT])
+    finals = []
+    for flat in (True, False):
+        run = build_run(scenario, flat=flat)
+        initialize(run)
+        simulate(run, progress=False)
+        finals.append(run_log(run).columns["base_yaw"])
+    np.testing.assert_allclose(finals[0], finals[1], atol=1e-12)
+
+
+def test_case_study_reproduces_the_paper_observations(case_study_run):
+    out, _ = case_study_run
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["base_rotation_deg"] > 45.0
+    assert 0.01 < summary["base_translation_m"] < 0.10
+    assert summary["ee_travel_m"] > 0.60
+    assert summary["min_gjm_singular_value"] > 0.02
+    assert all(obs["holds"] for obs in summary["paper_observations"].values())
+
+
+def test_case_study_tracks_within_bounds(case_study_run):
+    out, _ = case_study_run
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["joint_tracking_error_rms_deg"] < 1.0
+    assert summary["ee_tracking_error_rms_m"] < 0.01
+    assert summary["ee_tracking_error_max_m"] < 0.02
+
+
+def test_case_study_writes_every_output_file(case_study_run):
+    out, _ = case_study_run
+    names = {p.name for p in out.iterdir()}
+    expected = {"summary.json", "log.csv", "log.mat", "scenario.yaml", "model.sdf", "replay.html", "diagram.svg",
+                "fig10_initial_configuration.png", "fig11_joint1.png", "fig12_joint3.png",
+                "fig13_base_orientation.png", "fig14_base_position.png", "fig15_end_effector.png"}
+    assert expected <= names
+    assert not [n for n in names if n.startswith(".")]
+    header = (out / "log.csv").read_text().splitlines()[1].split(",")
+    for col in ["t", "base_x", "base_y", "base_yaw", "q_joint1", "q_ref_joint1", "q_joint3", "q_ref_joint3",
+                "ee_x", "ee_y", "ee_ref_x", "ee_ref_y", "voltage_joint1", "current_joint3"]:
+        assert col in header
+
+
+def test_system_com_stays_put_in_the_logged_run(case_study_run):
+    """Only internal torques act in the plane, so the system CoM must not move (discrete solver tolerance)."""
+    log = read_csv(case_study_run[0] / "log.csv")
+    drift = np.hypot(log["com_x"] - log["com_x"][0], log["com_y"] - log["com_y"][0]).max()
+    travel = np.hypot(log["base_x"] - log["base_x"][0], log["base_y"] - log["base_y"][0]).max()
+    assert travel > 0.03
+    assert drift < 1e-3 * travel
+
+
+def test_logged_ee_matches_forward_kinematics_of_logged_joints(case_study_run):
+    """An independent check of the log: planar two-link kinematics from base pose and joint angles."""
+    log = read_csv(case_study_run[0] / "log.csv")
+    params = load_parameters("case_study")
+    l2 = params.links[1].length
+    rest = sum(link.length for link in params.links[2:])
+    yaw, q1, q3 = log["base_yaw"], log["q_joint1"], log["q_joint3"]
+    x = log["base_x"] + l2 * np.cos(yaw + q1) + rest * np.cos(yaw + q1 + q3)
+    y = log["base_y"] + l2 * np.sin(yaw + q1) + rest * np.sin(yaw + q1 + q3)
+    np.testing.assert_allclose(log["ee_x"], x, atol=1e-9)
+    np.testing.assert_allclose(log["ee_y"], y, atol=1e-9)
+
+
+def test_replay_page_is_served_and_fetched_over_http(case_study_run):
+    from idse.report.replay import serve_directory
+
+    out = case_study_run[0]
+    with serve_directory(out) as server:
+        with urllib.request.urlopen(server.url_of("replay.html"), timeout=10) as response:
+            assert response.status == 200
+            body = response.read()
+    assert body == (out / "replay.html").read_bytes()
+    assert b"set_animation" in body or b"animation" in body
+
+
+def test_resolved_scenario_reruns_to_the_same_result(case_study_run, tmp_path):
+    out = case_study_run[0]
+    proc = run_idse("simulate", str(out / "scenario.yaml"), "--out", str(tmp_path), "--quiet",
+                    *[f"--set={s}" for s in SHORT])
+    assert proc.returncode == 0, proc.stderr
+    a = json.loads((out / "summary.json").read_text())
+    b = json.loads((tmp_path / "summary.json").read_text())
+    for key in ["base_rotation_deg", "base_translation_m", "ee_travel_m", "joint_tracking_error_rms_deg"]:
+        assert a[key] == pytest.approx(b[key], rel=1e-9, abs=1e-12)
+
+
+@pytest.mark.parametrize("path", EXAMPLES, ids=[p.stem for p in EXAMPLES])
+def test_every_example_scenario_runs_briefly(path, tmp_path):
+    proc = run_idse("simulate", str(path), "--out", str(tmp_path), "--quiet", "--set", "duration_s=0.5",
+                    *[f"--set={s}" for s in SHORT])
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["duration_s"] == pytest.approx(0.5)
+
+
+@pytest.mark.parametrize("scheme", ["digital_pid", "computed_torque"])
+def test_other_schemes_track_the_case_study_line(scheme, tmp_path):
+    proc = run_idse("case-study", "--out", str(tmp_path), "--quiet", "--set", f"controller.scheme={scheme}",
+                    *[f"--set={s}" for s in SHORT])
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["ee_tracking_error_max_m"] < 0.03
+    assert summary["base_rotation_deg"] > 45.0
+
+
+def test_online_gjm_planner_drives_the_case_study_like_the_offline_plan(tmp_path):
+    offline, online = tmp_path / "offline", tmp_path / "online"
+    for out, source in ((offline, "offline"), (online, "gjm_online")):
+        proc = run_idse("case-study", "--out", str(out), "--quiet", "--set", f"controller.plan_source={source}",
+                        *[f"--set={s}" for s in SHORT])
+        assert proc.returncode == 0, proc.stderr
+    a = json.loads((offline / "summary.json").read_text())
+    b = json.loads((online / "summary.json").read_text())
+    assert b["base_rotation_deg"] == pytest.approx(a["base_rotation_deg"], abs=1.0)
+    assert b["ee_tracking_error_max_m"] < 0.03
+
+
+def test_meshcat_flag_prints_a_localhost_url(tmp_path):
+    proc = run_idse("case-study", "--out", str(tmp_path), "--quiet", "--meshcat", "--set", "duration_s=0.3",
+                    "--set", "outputs.plots=false", "--set", "outputs.diagram_svg=false")
+    assert proc.returncode == 0, proc.stderr
+    assert "meshcat: http://localhost:" in proc.stdout
+
+
+def test_interrupted_run_leaves_no_complete_looking_file(tmp_path):
+    out = tmp_path / "run"
+    env = dict(os.environ, MPLBACKEND="Agg")
+    proc = subprocess.Popen([str(IDSE), "case-study", "--out", str(out), "--quiet"], env=env, cwd=REPO,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None:
+        if out.exists() and any(p.name.startswith(".staging-") and any(p.iterdir()) for p in out.iterdir()):
+            break
+        time.sleep(0.005)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=30)
+    visible = [p.name for p in out.iterdir() if not p.name.startswith(".")] if out.exists() else []
+    assert visible == []
+
+
+@pytest.mark.parametrize(
+    "args, needle",
+    [
+        (["--set", "bogus=1"], "bogus"),
+        (["--set", "settle_s=later"], "settle_s"),
+        (["--set", "trajectory.path.length=3.0"], "trajectory"),
+        (["--set", "controller.scheme=none_such"], "controller.scheme"),
+    ],
+)
+def test_bad_case_study_input_is_one_line(args, needle, tmp_path):
+    assert_one_line_error(run_idse("case-study", "--out", str(tmp_path / "o"), *args), needle)
+    assert not (tmp_path / "o" / "summary.json").exists()
+
+
+def test_preview_failure_is_reported_with_its_reason(tmp_path):
+    proc = run_idse("case-study", "--out", str(tmp_path), "--set", "trajectory.duration_s=0.3")
+    assert_one_line_error(proc, "joint_speed")
+
+
+def test_unwritable_output_folder_is_one_line(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    assert_one_line_error(run_idse("case-study", "--out", str(blocker / "sub")), "--out")
