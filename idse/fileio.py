@@ -50,16 +50,17 @@ def prepare_output_dir(out: Path) -> Path:
 
 
 @contextlib.contextmanager
-def staged_output(out: Path) -> Iterator[Path]:
+def staged_output(out: Path, last: str = "summary.json") -> Iterator[Path]:
     """Yield a staging folder beside ``out``; on success move its files into ``out``, on failure drop them.
 
-    Each file is moved with ``os.replace``, so a reader never sees a half-written file under its final name.
+    Each file is moved with ``os.replace``, so a reader never sees a half-written file under its final name;
+    ``last`` is moved after all others, so its presence marks a complete set.
     """
     out = prepare_output_dir(out)
     stage = Path(tempfile.mkdtemp(prefix=".staging-", dir=out))
     try:
         yield stage
-        for item in sorted(stage.iterdir()):
+        for item in sorted(stage.iterdir(), key=lambda p: (p.name == last, p.name)):
             target = out / item.name
             if target.is_dir() and not target.is_symlink():
                 shutil.rmtree(target)

@@ -187,7 +187,9 @@ def test_interrupted_run_leaves_no_complete_looking_file(tmp_path):
     proc.send_signal(signal.SIGKILL)
     proc.wait(timeout=30)
     visible = [p.name for p in out.iterdir() if not p.name.startswith(".")] if out.exists() else []
-    assert visible == []
+    # Killed while staging: nothing is visible. (Killed in the millisecond of moving files into place: only
+    # whole files, and summary.json, moved last, is absent.)
+    assert visible == [] or "summary.json" not in visible
 
 
 @pytest.mark.parametrize(

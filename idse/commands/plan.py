@@ -5,6 +5,7 @@ Writes DIR/plan.csv, DIR/preview.json and DIR/model.sdf atomically (all or none)
 """
 
 import argparse
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -14,7 +15,7 @@ from idse.fileio import staged_output
 from idse.planning import default_case_study_search, default_case_study_trajectory
 from idse.planning.planner import Planner, plan_trajectory
 from idse.planning.search import best_feasible, search_lines
-from idse.planning.spec import PlanScenario
+from idse.planning.spec import PlanScenario, SearchSpec
 from idse.yamlio import loads_typed, parse_yaml_text
 from models.arm_sdf import arm_sdf
 from models.configurations import load_parameters
@@ -45,8 +46,16 @@ def load_scenario(path: str | None) -> PlanScenario:
         text = Path(path).read_text()
     except OSError as e:
         raise IdseError(f"{path}: cannot read ({e.strerror})") from None
-    scenario = loads_typed(text, PlanScenario, source=str(path))
     data = parse_yaml_text(text, str(path)) or {}
+    if isinstance(data, dict) and not set(data) <= {f.name for f in dataclasses.fields(PlanScenario)}:
+        from diagrams.scenario import Scenario
+        from diagrams.scenario import load_scenario as load_simulation_scenario
+
+        if set(data) <= {f.name for f in dataclasses.fields(Scenario)}:
+            sim = load_simulation_scenario(path)
+            return PlanScenario(config=sim.config, params_file=sim.params_file, trajectory=sim.trajectory,
+                                search=default_case_study_search() if sim.config == "case_study" else SearchSpec())
+    scenario = loads_typed(text, PlanScenario, source=str(path))
     if "trajectory" not in data:
         scenario.trajectory = default_case_study_trajectory()
     if "search" not in data and scenario.config == "case_study":
