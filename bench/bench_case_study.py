@@ -1,7 +1,9 @@
 """Benchmark: the instrumented case study against a bare plant + Drake PidController, same model and duration.
 
 Both loops run the case_study plant (1 ms discrete) along the same planned joint trajectory for the same
-simulated time; only ``Simulator.AdvanceTo`` is timed (building is reported separately). Target: ratio <= 1.5.
+simulated time; only ``Simulator.AdvanceTo`` is timed (building is reported separately). The primary figure is
+the main thread's CPU time (the simulation runs there; robust on a shared 2-core machine), wall time is shown
+too. Target: ratio <= 1.5.
 """
 
 import sys
@@ -22,7 +24,7 @@ from models.configurations import load_parameters  # noqa: E402
 from models.plant import add_plant_to_builder  # noqa: E402
 from systems.motor import joint_state_selector  # noqa: E402
 
-REPEATS = 3
+REPEATS = 5
 
 
 def baseline_seconds(scenario, plan, params) -> float:
@@ -44,20 +46,23 @@ def baseline_seconds(scenario, plan, params) -> float:
     pctx = plant.GetMyMutableContextFromRoot(sim.get_mutable_context())
     plant.SetPositions(pctx, handles.positions(plan.base[0], plan.q[0]))
     sim.Initialize()
-    start = time.perf_counter()
-    sim.AdvanceTo(scenario.end_time)
-    return time.perf_counter() - start
+    return _timed(sim, scenario.end_time)
 
 
-def instrumented_seconds(scenario) -> tuple[float, float]:
-    """(build seconds, AdvanceTo seconds) of the full instrumented case study, no rendering or Meshcat."""
+def _timed(sim, end_time: float) -> tuple[float, float]:
+    """(main-thread CPU seconds, wall seconds) of one AdvanceTo."""
+    cpu, wall = time.thread_time(), time.perf_counter()
+    sim.AdvanceTo(end_time)
+    return time.thread_time() - cpu, time.perf_counter() - wall
+
+
+def instrumented_seconds(scenario) -> tuple[float, tuple[float, float]]:
+    """(build seconds, (CPU, wall) of AdvanceTo) of the full instrumented case study, no rendering or Meshcat."""
     start = time.perf_counter()
     run = build_run(scenario, meshcat=None)
     sim = initialize(run)
     built = time.perf_counter() - start
-    start = time.perf_counter()
-    sim.AdvanceTo(scenario.end_time)
-    return built, time.perf_counter() - start
+    return built, _timed(sim, scenario.end_time)
 
 
 def main() -> int:
@@ -70,12 +75,13 @@ def main() -> int:
         b, s = instrumented_seconds(scenario)
         build.append(b)
         inst.append(s)
-    tb, ti = min(base), min(inst)
-    print(f"case study, {scenario.end_time:.1f} s simulated, best of {REPEATS}")
-    print(f"  baseline (plant + PidController)  {tb:.3f} s   realtime x{scenario.end_time / tb:.1f}")
-    print(f"  instrumented case study           {ti:.3f} s   realtime x{scenario.end_time / ti:.1f}")
-    print(f"  build (plan, tune, diagrams)      {min(build):.3f} s")
-    print(f"  ratio instrumented / baseline     {ti / tb:.2f}   (target <= 1.5)")
+    (tb, wb), (ti, wi) = min(base), min(inst)
+    end = scenario.end_time
+    print(f"case study, {end:.1f} s simulated, best of {REPEATS} (main-thread CPU s / wall s)")
+    print(f"  baseline (plant + PidController)  {tb:.3f} / {wb:.3f}   realtime x{end / wb:.1f}")
+    print(f"  instrumented case study           {ti:.3f} / {wi:.3f}   realtime x{end / wi:.1f}")
+    print(f"  build (plan, tune, diagrams)      {min(build):.3f} s wall")
+    print(f"  ratio instrumented / baseline     {ti / tb:.2f} CPU, {wi / wb:.2f} wall   (target <= 1.5)")
     return 0
 
 

@@ -167,12 +167,13 @@ def run_log(run: Run):
     station = run.station
     handles = station.handles
     plant = station.plant
-    st = station.state_log.FindLog(root)
-    vlog = station.voltage_log.FindLog(root)
-    ilog = station.current_log.FindLog(root)
-    t = st.sample_times()
-    x = st.data()
+    truth = station.truth_log.FindLog(root)
+    t = truth.sample_times()
     nq = plant.num_positions()
+    nx = nq + plant.num_velocities()
+    n = len(handles.joint_names)
+    x = truth.data()[:nx]
+    voltage, current = truth.data()[nx:nx + n], truth.data()[nx + n:]
     ctx = plant.CreateDefaultContext()
     ee = np.zeros((len(t), 3))
     com = np.zeros((len(t), 3))
@@ -192,10 +193,9 @@ def run_log(run: Run):
         cols[f"qd_{j}"] = x[nq + handles.joint_v[i]]
     cols["ee_x"], cols["ee_y"], cols["ee_z"] = ee.T
     cols["ee_ref_x"], cols["ee_ref_y"], cols["ee_ref_z"] = ee_ref.T
-    vt, it = vlog.sample_times(), ilog.sample_times()
     for i, j in enumerate(handles.joint_names):
-        cols[f"voltage_{j}"] = np.interp(t, vt, vlog.data()[i])
-        cols[f"current_{j}"] = np.interp(t, it, ilog.data()[i])
+        cols[f"voltage_{j}"] = voltage[i]
+        cols[f"current_{j}"] = current[i]
     cols["com_x"], cols["com_y"] = com[:, 0], com[:, 1]
     return RunLog(columns=cols, joint_names=list(handles.joint_names),
                   metadata={"scenario": run.scenario.name, "config": run.scenario.config})

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 from pydrake.geometry import Meshcat
 from pydrake.systems.framework import Diagram, DiagramBuilder
-from pydrake.systems.primitives import LogVectorOutput, MatrixGain, VectorLogSink
+from pydrake.systems.primitives import LogVectorOutput, MatrixGain, Multiplexer, VectorLogSink
 
 from diagrams.closed_loop import PortSet
 from diagrams.ports import STATION_INPUTS, STATION_OUTPUTS
@@ -38,10 +38,9 @@ class SimStation:
     handles: ArmHandles
     params: ArmParameters
     command_mode: str
-    state_log: VectorLogSink
-    """Plant state [q; v] at the log period."""
-    voltage_log: VectorLogSink
-    current_log: VectorLogSink
+    truth_log: VectorLogSink
+    """[plant state q; v, motor voltage (n), motor current (n)] at the log period (one logger: each one in a
+    1 ms loop costs per step)."""
     visualizer: object | None = None
     meshcat: Meshcat | None = None
     ports: PortSet | None = None
@@ -110,12 +109,13 @@ def add_sim_station(builder: DiagramBuilder, ports: PortSet, scenario: Scenario,
     # Measurement path.
     add_measurements(builder, ports, scenario, params, handles, current_port)
 
-    state_log = LogVectorOutput(plant.get_state_output_port(), builder, log_period)
-    state_log.set_name("truth_state_log")
-    voltage_log = LogVectorOutput(voltage_port, builder, log_period)
-    voltage_log.set_name("truth_voltage_log")
-    current_log = LogVectorOutput(current_port, builder, log_period)
-    current_log.set_name("truth_current_log")
+    nx = plant.num_positions() + plant.num_velocities()
+    truth = builder.AddNamedSystem("truth", Multiplexer([nx, n, n]))
+    builder.Connect(plant.get_state_output_port(), truth.get_input_port(0))
+    builder.Connect(voltage_port, truth.get_input_port(1))
+    builder.Connect(current_port, truth.get_input_port(2))
+    truth_log = LogVectorOutput(truth.get_output_port(), builder, log_period)
+    truth_log.set_name("truth_log")
 
     visualizer = None
     if meshcat is not None:
@@ -125,8 +125,7 @@ def add_sim_station(builder: DiagramBuilder, ports: PortSet, scenario: Scenario,
     if set(ports.outputs) != set(STATION_OUTPUTS) or set(ports.inputs) != set(STATION_INPUTS):
         raise AssertionError(f"sim station ports {sorted(ports.inputs)} -> {sorted(ports.outputs)} differ from "
                              "diagrams.ports")
-    return SimStation(None, handles, params, command_mode, state_log, voltage_log, current_log, visualizer,
-                      meshcat, ports)
+    return SimStation(None, handles, params, command_mode, truth_log, visualizer, meshcat, ports)
 
 
 def add_measurements(builder: DiagramBuilder, ports: PortSet, scenario: Scenario, params: ArmParameters,
@@ -138,16 +137,22 @@ def add_measurements(builder: DiagramBuilder, ports: PortSet, scenario: Scenario
     bus = inst.bus
     plant = handles.plant
     n = len(handles.joint_names)
-    select = builder.AddNamedSystem("joint_state_truth", MatrixGain(joint_state_selector(handles)))
-    builder.Connect(plant.get_state_output_port(), select.get_input_port())
     if inst.enabled:
-        joint_meas = sensors.add_joint_measurements(
-            builder, select.get_output_port(), current_port, n, bus,
-            quantize=inst.encoder_quantization,
-        )
-        for name in ("arm.position_measured", "arm.velocity_estimated", "arm.current_measured"):
-            ports.export_output(joint_meas[name], name)
+        from idse.units import CURRENT_A_PER_UNIT
+
+        nx = plant.num_positions() + plant.num_velocities()
+        enc = sensors.add_joint_encoder_leaves(builder, n, bus.period_s, bus.measurement_delay_samples,
+                                               state_select=(nx, handles.joint_q), quantize=inst.encoder_quantization)
+        builder.Connect(plant.get_state_output_port(), enc.input("joint_position"))
+        cur = sensors.add_sampled_quantizer(builder, "present_current", n, bus.period_s, bus.measurement_delay_samples,
+                                            CURRENT_A_PER_UNIT if inst.encoder_quantization else None)
+        builder.Connect(current_port, cur.input("u"))
+        ports.export_output(enc["position"], "arm.position_measured")
+        ports.export_output(enc["velocity_estimated"], "arm.velocity_estimated")
+        ports.export_output(cur["y"], "arm.current_measured")
     else:
+        select = builder.AddNamedSystem("joint_state_truth", MatrixGain(joint_state_selector(handles)))
+        builder.Connect(plant.get_state_output_port(), select.get_input_port())
         split_q = builder.AddNamedSystem("ideal_q", MatrixGain(np.hstack([np.eye(n), np.zeros((n, n))])))
         split_v = builder.AddNamedSystem("ideal_v", MatrixGain(np.hstack([np.zeros((n, n)), np.eye(n)])))
         builder.Connect(select.get_output_port(), split_q.get_input_port())

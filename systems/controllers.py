@@ -30,7 +30,7 @@ from pydrake.symbolic import MakeVectorVariable, if_then_else, logical_and, logi
 from pydrake.symbolic import max as smax
 from pydrake.symbolic import min as smin
 from pydrake.systems.framework import BasicVector, Diagram, DiagramBuilder, LeafSystem
-from pydrake.systems.primitives import MatrixGain, Multiplexer, SymbolicVectorSystem
+from pydrake.systems.primitives import Multiplexer, PassThrough, SymbolicVectorSystem
 
 from idse.errors import IdseError
 from idse.units import firmware_gain_to_si, gains_from_registers, registers_from_gains, si_gain_to_firmware
@@ -188,7 +188,7 @@ def firmware_registers_from_si(kp, ki, kd, supply_voltage=12.0) -> tuple[np.ndar
 class FirmwarePid(Diagram):
     """Servo-firmware PID scheme: ``arm.command`` is the goal position q_ref; the gains live in the servos.
 
-    Built of C++ primitives (a Multiplexer of the four inputs and a selecting MatrixGain): a Python LeafSystem
+    Built of C++ primitives (a PassThrough of q_ref; the other inputs end in a Multiplexer): a Python LeafSystem
     in the 1 ms loop would cost about 10 us per plant step for what is a pass-through.
 
     ``firmware_registers`` (n, 3) holds the P, I, D register values (0..254) the station's servo model (or the
@@ -226,12 +226,13 @@ class FirmwarePid(Diagram):
         self.register_error = err
         self.supply_voltage = volts
         builder = DiagramBuilder()
-        mux = builder.AddNamedSystem("inputs", Multiplexer([n] * 4))
-        for k, name in enumerate(INPUT_NAMES):
-            builder.ExportInput(mux.get_input_port(k), name)
-        pick = builder.AddNamedSystem("goal_position", MatrixGain(np.hstack([np.eye(n), np.zeros((n, 3 * n))])))
-        builder.Connect(mux.get_output_port(), pick.get_input_port())
-        builder.ExportOutput(pick.get_output_port(), OUTPUT_NAME)
+        goal = builder.AddNamedSystem("goal_position", PassThrough(n))
+        builder.ExportInput(goal.get_input_port(), INPUT_NAMES[0])
+        builder.ExportOutput(goal.get_output_port(), OUTPUT_NAME)
+        # The firmware closes the loop itself; the other standard inputs end in one sink.
+        unused = builder.AddNamedSystem("unused_inputs", Multiplexer([n] * 3))
+        for k, name in enumerate(INPUT_NAMES[1:]):
+            builder.ExportInput(unused.get_input_port(k), name)
         builder.BuildInto(self)
         self.set_name("firmware_pid")
 
