@@ -74,3 +74,5 @@ def firmware_gain_to_si(gain: float, supply_voltage: float) -> float:
 def si_gain_to_firmware(gain: float, supply_voltage: float) -> float:
     """Inverse of ``firmware_gain_to_si``."""
     return gain / ((ENCODER_COUNTS_PER_REV / (2.0 * math.pi)) * (supply_voltage / FIRMWARE_PWM_FULL_SCALE))
+SIGNED_MAGNITUDE_MAX = 1023.0
+"""Largest magnitude of the MX signed-magnitude registers (speed, load, goal torque: bits 0-9, bit 10 = sign)."""

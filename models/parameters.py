@@ -85,6 +85,8 @@ class BaseParameters:
     h = 0.30 m; it only matters for reaction torques the air bearings carry."""
     mark_radius: float = 0.04
     """m, the dark-green visual mark on top of the base (paper section 2.4). ASSUMED size."""
+    air_supply_s: float = 120.0
+    """s of air-bearing operation on one tank; paper section 2.2 ("up to 2 minutes")."""
 
 
 @dataclass

@@ -28,6 +28,7 @@ from idse.units import (
     ENCODER_CENTER_COUNT,
     ENCODER_COUNTS_PER_REV,
     FIRMWARE_PWM_FULL_SCALE,
+    SIGNED_MAGNITUDE_MAX,
     SPEED_RPM_PER_UNIT,
     VOLTAGE_V_PER_UNIT,
     gains_from_registers,
@@ -58,7 +59,7 @@ def quantize_position(angle: np.ndarray) -> np.ndarray:
 
 def signed_magnitude_register(value: np.ndarray, unit: float) -> np.ndarray:
     """A signed SI value to the MX 'bit 10 = direction' register (0..1023 CCW/positive, 1024..2047 CW/negative)."""
-    mag = np.minimum(np.rint(np.abs(value) / unit), 1023.0)
+    mag = np.minimum(np.rint(np.abs(value) / unit), SIGNED_MAGNITUDE_MAX)
     return mag + np.where(value < 0, 1024.0, 0.0)
 
 
@@ -70,7 +71,7 @@ def signed_magnitude_to_si(raw: np.ndarray, unit: float) -> np.ndarray:
 
 def _signed_magnitude_expression(value, unit: float):
     """Symbolic ``signed_magnitude_register``."""
-    mag = smin(round_expression(abs(value) / unit), 1023.0)
+    mag = smin(round_expression(abs(value) / unit), SIGNED_MAGNITUDE_MAX)
     return mag + if_then_else(value < 0, 1024.0, 0.0)
 
 
@@ -173,7 +174,7 @@ def _register_rows(servos, q, w, v) -> dict[str, list]:
         "present_voltage_raw", "present_position", "present_speed", "present_current")}
     for k, s in enumerate(servos):
         counts = clip_expression(round_expression(ENCODER_CENTER_COUNT + q[k] * _COUNTS_PER_RAD), 0, 4095)
-        speed_units = smin(round_expression(abs(w[k]) / _RAD_S_PER_SPEED_UNIT), 1023.0)
+        speed_units = smin(round_expression(abs(w[k]) / _RAD_S_PER_SPEED_UNIT), SIGNED_MAGNITUDE_MAX)
         i = clip_expression((v[k] - s.back_emf_constant * s.gear_ratio * w[k]) / s.resistance,
                             -s.stall_current, s.stall_current)
         i_units = clip_expression(round_expression(i / CURRENT_A_PER_UNIT), -2048.0, 2047.0)

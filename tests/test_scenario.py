@@ -56,3 +56,12 @@ def test_end_time_is_trajectory_plus_settle_unless_duration_given():
     assert s.end_time == s.trajectory.duration_s + s.settle_s
     s.duration_s = 1.0
     assert s.end_time == 1.0
+
+
+def test_plan_accepts_a_simulation_scenario_and_plans_its_trajectory(tmp_path):
+    from tests.conftest import run_idse
+
+    proc = run_idse("plan", str(REPO / "scenarios" / "zero_disturbance_planar3.yaml"), "--out", str(tmp_path))
+    assert proc.returncode == 0, proc.stderr
+    header = (tmp_path / "plan.csv").read_text().splitlines()[0].split(",")
+    assert [h for h in header if h.startswith("q_")] == ["q_joint1", "q_joint3", "q_joint5"]

@@ -6,13 +6,15 @@ Units are SI: metres, radians, seconds. Positions are in the world frame, whose 
 import math
 from dataclasses import dataclass, field
 
+from models.parameters import BaseParameters
+
 MODES = ("ee", "concurrent", "zero_disturbance")
 EE_TASKS = ("auto", "xy", "xyz", "xy_yaw", "pose")
 HOLD_BASE = ("yaw", "pose")
 PATH_KINDS = ("line", "circle", "waypoints")
 TIMINGS = ("quintic", "cubic")
-AIR_SUPPLY_S = 120.0
-"""s; paper section 2.2: the base's air tank runs the bearings for up to 2 minutes."""
+AIR_SUPPLY_S = BaseParameters().air_supply_s
+"""s; paper section 2.2: the base's air tank runs the bearings for up to 2 minutes (models/parameters.py)."""
 
 
 @dataclass

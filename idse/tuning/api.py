@@ -10,6 +10,7 @@ from idse.tuning.criteria import TuningSpec, validate_spec
 from idse.tuning.pd_design import JointModel, PdDesign, check_joints, damping_ratio, design_pd, joint_models
 from idse.tuning.tuner import PidTuning, analyze_linear, criteria_met, linear_step, tune_pid
 from idse.tuning.verify import NonlinearResult, verify_step
+from idse.units import ENCODER_COUNTS_PER_REV
 from models.configurations import load_parameters
 from models.parameters import ArmParameters
 from systems.controllers import firmware_registers_from_si
@@ -66,7 +67,7 @@ class JointTuning:
             "firmware_registers": dict(zip("PID", self.registers, strict=True)),
             "firmware_gains_si": dict(zip(("Kp", "Ki", "Kd"), self.register_gains_si, strict=True)),
             "firmware_register_error": dict(zip("PID", self.register_error, strict=True)),
-            "firmware_derivative_volts_per_count": self.register_gains_si[2] * 2.0 * math.pi / 4096.0
+            "firmware_derivative_volts_per_count": self.register_gains_si[2] * 2.0 * math.pi / ENCODER_COUNTS_PER_REV
             / self.firmware_period_s,
             "tuner_iterations": pid.iterations,
         }
