@@ -201,6 +201,18 @@ def run_log(run: Run):
                   metadata={"scenario": run.scenario.name, "config": run.scenario.config})
 
 
+def simulated_min_singular_value(run: Run, log, stride: int = 5) -> float:
+    """Smallest singular value of the task GJM along the simulated motion (every ``stride``-th log row)."""
+    from idse.planning.planner import Planner
+
+    model, _, _ = Planner(run.params).task_model(run.scenario.trajectory)
+    joints = np.column_stack([log[f"q_{j}"] for j in log.joint_names])
+    base = np.column_stack([log["base_x"], log["base_y"], log["base_yaw"]])
+    t = log.t
+    sigma = [model.rates(float(t[k]), joints[k], base[k], need_sigma=True)[3] for k in range(0, len(t), stride)]
+    return float(np.min(sigma))
+
+
 def summarize(run: Run, log, wall_s: float) -> dict:
     """summary.json: the paper's observations and tracking metrics of the run."""
     from idse.report.logs import summary_metrics
@@ -221,7 +233,8 @@ def summarize(run: Run, log, wall_s: float) -> dict:
         "joint_tracking_error_rms_deg": m["joint_tracking_error_rms_deg"],
         "joint_tracking_error_max_deg": m.get("joint_tracking_error_max_deg"),
         "com_drift_m": m.get("com_drift_m"),
-        "min_gjm_singular_value": float(np.min(run.plan.node_sigma_min)),
+        "min_gjm_singular_value": simulated_min_singular_value(run, log),
+        "min_gjm_singular_value_planned": float(np.min(run.plan.node_sigma_min)),
         "duration_s": duration,
         "sim_wall_time_s": wall_s,
         "realtime_factor": duration / wall_s if wall_s > 0 else math.inf,
@@ -269,7 +282,8 @@ def write_outputs(run: Run, log, summary: dict, out: Path) -> list[Path]:
     return [out / name for name in written]
 
 
-def execute_scenario(scenario: Scenario, out, live_meshcat: bool = False, progress: bool = True):
+def execute_scenario(scenario: Scenario, out, live_meshcat: bool = False, progress: bool = True,
+                     realtime_rate: float = 0.0):
     """Plan, tune, build, simulate and write every output of ``scenario`` into ``out``; (summary, files)."""
     meshcat = None
     if live_meshcat or scenario.outputs.replay:
@@ -284,6 +298,7 @@ def execute_scenario(scenario: Scenario, out, live_meshcat: bool = False, progre
 
     run = build_run(scenario, meshcat)
     initialize(run)
+    run.simulator.set_target_realtime_rate(realtime_rate)
     if run.station.visualizer is not None:
         from idse.report.replay import start_recording
 

@@ -12,6 +12,8 @@ def add_common_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scenario field by its dotted path, e.g. --set duration_s=2 (repeatable)")
     p.add_argument("--meshcat", action="store_true", help="serve a live Meshcat view on localhost and print its URL")
+    p.add_argument("--realtime", type=float, default=None, metavar="RATE",
+                   help="pace the simulation at RATE x real time (default: 1 with --meshcat, else as fast as possible)")
     p.add_argument("--json", action="store_true", help="print summary.json to stdout")
     p.add_argument("--quiet", action="store_true", help="no progress line")
 
@@ -24,11 +26,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def execute(scenario_path: str | None, args: argparse.Namespace) -> int:
     from diagrams.run import execute_scenario
     from diagrams.scenario import load_scenario
+    from idse.errors import IdseError
     from idse.fileio import prepare_output_dir
 
     scenario = load_scenario(scenario_path, args.overrides)
     prepare_output_dir(args.out)
-    summary, files = execute_scenario(scenario, args.out, live_meshcat=args.meshcat, progress=not args.quiet)
+    realtime = args.realtime if args.realtime is not None else (1.0 if args.meshcat else 0.0)
+    if realtime < 0:
+        raise IdseError(f"--realtime: must be zero or positive, got {realtime}")
+    summary, files = execute_scenario(scenario, args.out, live_meshcat=args.meshcat, progress=not args.quiet,
+                                      realtime_rate=realtime)
     if args.json:
         print(json.dumps(summary, indent=2, default=float))
     else:
