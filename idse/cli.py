@@ -29,9 +29,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    # Drake's INFO lines (e.g. "Meshcat listening ...") are not for users; the command prints what matters.
-    logging.getLogger("drake").setLevel(logging.WARNING)
     parser = build_parser()
+    # Drake's INFO lines (e.g. "Meshcat listening ...") are not for users; the command prints what matters.
+    # After build_parser: importing pydrake resets the "drake" logger's level.
+    logging.getLogger("drake").setLevel(logging.WARNING)
     args = parser.parse_args(argv)
     try:
         return int(args._run(args) or 0)

@@ -215,3 +215,9 @@ def test_unwritable_output_folder_is_one_line(tmp_path):
     blocker = tmp_path / "file"
     blocker.write_text("x")
     assert_one_line_error(run_idse("case-study", "--out", str(blocker / "sub")), "--out")
+
+
+def test_quiet_case_study_prints_nothing_on_stderr(case_study_run):
+    _, proc = case_study_run
+    assert proc.stderr == ""
+    assert "paper: base_rotation_deg over 45 deg: holds" in proc.stdout
