@@ -292,6 +292,8 @@ def execute_scenario(scenario: Scenario, out, live_meshcat: bool = False, progre
             from idse.report.replay import make_local_meshcat
 
             instance, url = make_local_meshcat()
+            # Look down at the table from a corner, as the lab's overhead view would.
+            instance.SetCameraPose(np.array([1.6, -1.6, 1.5]), np.array([0.0, 0.0, 0.2]))
             if live_meshcat:
                 print(f"meshcat: {url}", flush=True)
             return instance
