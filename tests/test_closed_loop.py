@@ -221,3 +221,14 @@ def test_quiet_case_study_prints_nothing_on_stderr(case_study_run):
     _, proc = case_study_run
     assert proc.stderr == ""
     assert "paper: base_rotation_deg over 45 deg: holds" in proc.stdout
+
+
+def test_idse_tune_of_the_case_study_scenario_prints_the_gains_the_run_used(case_study_run):
+    summary = json.loads((case_study_run[0] / "summary.json").read_text())
+    proc = run_idse("tune", str(REPO / "scenarios" / "case_study.yaml"), "--json", "--no-verify")
+    assert proc.returncode == 0, proc.stderr
+    tuned = json.loads(proc.stdout)["joints"]
+    for joint, gains in summary["gains"].items():
+        for key in ("Kp", "Ki", "Kd"):
+            assert tuned[joint][key] == pytest.approx(gains[key], rel=1e-12)
+        assert tuned[joint]["firmware_registers"] == summary["firmware_registers"][joint]

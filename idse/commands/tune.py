@@ -36,8 +36,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def load_spec(path: str | None) -> tuple[TuningSpec, object | None]:
     """(tuning spec, simulation scenario or None) from a YAML file; the default case-study spec without one.
 
-    A file with a top-level ``tuning`` key is a simulation scenario (``diagrams.scenario``): its tuning section is
-    used with the scenario's configuration.
+    A file whose keys are simulation-scenario fields (``diagrams.scenario``, e.g. ``scenarios/case_study.yaml``)
+    is read as a scenario: its tuning section is used with the scenario's configuration, so the gains printed
+    are those ``idse simulate`` of that scenario runs with.
     """
     if path is None:
         return TuningSpec(), None
@@ -46,7 +47,11 @@ def load_spec(path: str | None) -> tuple[TuningSpec, object | None]:
     except OSError as e:
         raise IdseError(f"{path}: cannot read ({e.strerror})") from None
     data = parse_yaml_text(text, str(path))
-    if isinstance(data, dict) and "tuning" in data:
+    from diagrams.scenario import Scenario
+
+    scenario_keys = {f.name for f in dataclasses.fields(Scenario)}
+    spec_keys = {f.name for f in dataclasses.fields(TuningSpec)}
+    if isinstance(data, dict) and data and set(data) <= scenario_keys and not set(data) <= spec_keys:
         from diagrams.scenario import load_scenario
 
         scenario = load_scenario(path)
