@@ -201,6 +201,11 @@ def run_log(run: Run):
                   metadata={"scenario": run.scenario.name, "config": run.scenario.config})
 
 
+def is_case_study(scenario: Scenario) -> bool:
+    """Whether the paper's section 5 observations apply: the case_study arm on an end-effector task."""
+    return scenario.config == "case_study" and scenario.trajectory.mode == "ee"
+
+
 def simulated_min_singular_value(run: Run, log, stride: int = 5) -> float:
     """Smallest singular value of the task GJM along the simulated motion (every ``stride``-th log row)."""
     from idse.planning.planner import Planner
@@ -244,10 +249,11 @@ def summarize(run: Run, log, wall_s: float) -> dict:
         summary["firmware_registers"] = {
             j: dict(zip("PID", map(int, r))) for j, r in zip(run.plan.joint_names, run.controller.firmware_registers)
         }
-    summary["paper_observations"] = {
-        key: {"paper": text, "value": summary[key], "holds": bool(check(summary[key]))}
-        for key, (text, check) in PAPER_OBSERVATIONS.items()
-    }
+    if is_case_study(run.scenario):
+        summary["paper_observations"] = {
+            key: {"paper": text, "value": summary[key], "holds": bool(check(summary[key]))}
+            for key, (text, check) in PAPER_OBSERVATIONS.items()
+        }
     return summary
 
 

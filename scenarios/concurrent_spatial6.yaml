@@ -15,5 +15,7 @@ trajectory:
   base: {displacement: [0.0, 0.01], rotation: 0.1}
   preview: {singular_threshold: 0.005}
 controller:
-  scheme: digital_pid      # PC-side PID at the servo rate, voltage mode
+  # Model-based torque control (the servos in torque mode): out of the plane, gravity loads joints 2 and 4,
+  # which a PID only removes through its slow integral (several degrees of sag on joint 2 here).
+  scheme: computed_torque
 settle_s: 1.0
