@@ -15,6 +15,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 run: $(STAMP)
+	@command -v dot >/dev/null 2>&1 || echo "make: Graphviz 'dot' not found: diagram.svg needs it (apt-get install graphviz)"
 	$(BIN)/idse case-study --out $(OUT)
 
 test: $(STAMP)

@@ -30,20 +30,20 @@ def scheme_settings(scenario: Scenario, params: ArmParameters, joint_names: list
     """Constructor settings of the chosen scheme from the scenario and the per-joint SI gains."""
     from systems.motor import servos_for_joints
 
+    scheme = scenario.controller.scheme
+    if scheme == "computed_torque":
+        return dict(params=params, kp=scenario.controller.computed_torque_kp,
+                    kd=scenario.controller.computed_torque_kd, period=scenario.controller.period_s)
     servos = servos_for_joints(params, joint_names)
     kp = [gains[j]["Kp"] for j in joint_names]
     ki = [gains[j]["Ki"] for j in joint_names]
     kd = [gains[j]["Kd"] for j in joint_names]
     supply = [s.supply_voltage for s in servos]
-    scheme = scenario.controller.scheme
     if scheme == "digital_pid":
         return dict(kp=kp, ki=ki, kd=kd, supply_voltage=supply, period=scenario.controller.period_s,
                     derivative_filter_s=scenario.tuning.derivative_filter_s)
     if scheme == "firmware_pid":
         return dict(kp=kp, ki=ki, kd=kd, supply_voltage=supply)
-    if scheme == "computed_torque":
-        return dict(params=params, kp=scenario.controller.computed_torque_kp,
-                    kd=scenario.controller.computed_torque_kd, period=scenario.controller.period_s)
     return {}
 
 

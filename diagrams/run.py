@@ -2,6 +2,7 @@
 
 import json
 import math
+import shutil
 import sys
 import time
 from dataclasses import dataclass, field
@@ -58,6 +59,11 @@ def plan_for(scenario: Scenario, params: ArmParameters):
 def gains_for(scenario: Scenario, params: ArmParameters, plan) -> tuple[dict, object | None]:
     """Per-joint SI gains: the scenario's, or the tuner's along the plan (PD design + PID tuner, Eq. 5-6)."""
     joints = list(plan.joint_names)
+    unknown = [j for j in scenario.tuning.joints if j not in joints]
+    if unknown:
+        raise IdseError(f"tuning.joints: {', '.join(unknown)} not among the active joints ({', '.join(joints)})")
+    if scenario.controller.scheme == "computed_torque":
+        return {}, None  # model-based: its outer-loop gains are controller.computed_torque_kp/kd
     g = scenario.controller.gains
     if g.kp or g.ki or g.kd:
         for name in ("kp", "ki", "kd"):
@@ -279,7 +285,12 @@ def write_outputs(run: Run, log, summary: dict, out: Path) -> list[Path]:
         if outputs.replay and run.station.visualizer is not None:
             write_replay_html(run.station.visualizer, run.station.meshcat, stage / "replay.html")
         if outputs.diagram_svg:
-            write_diagram_svg(run.diagram, stage / "diagram.svg")
+            if shutil.which("dot"):
+                write_diagram_svg(run.diagram, stage / "diagram.svg")
+            else:
+                atomic_write_text(stage / "diagram.dot", run.diagram.GetGraphvizString(max_depth=2))
+                print("warning: Graphviz 'dot' not found (apt-get install graphviz): wrote diagram.dot, not "
+                      "diagram.svg", file=sys.stderr)
         if run.tuning is not None:
             atomic_write_text(stage / "tuning.json", json.dumps(run.tuning.as_dict(), indent=2, default=float))
         # summary.json last: its presence marks a complete run.

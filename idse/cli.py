@@ -10,8 +10,16 @@ from idse.errors import IdseError
 COMMAND_MODULES = ("model", "design", "plan", "tune", "simulate", "case_study")
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """argparse with usage errors on one line (and ``--help`` for the rest), exit status 2."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="idse", description=__doc__)
+    """The ``idse`` parser with one subcommand per module in ``COMMAND_MODULES``."""
+    parser = OneLineParser(prog="idse", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name in COMMAND_MODULES:
         try:
@@ -29,6 +37,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run ``idse`` with ``argv``; user errors are one line on stderr and exit status 2."""
     parser = build_parser()
     # Drake's INFO lines (e.g. "Meshcat listening ...") are not for users; the command prints what matters.
     # After build_parser: importing pydrake resets the "drake" logger's level.

@@ -37,6 +37,23 @@ def atomic_write_text(path: Path, text: str) -> None:
     atomic_write_bytes(path, text.encode())
 
 
+def check_output_dir(out: Path) -> Path:
+    """Check that ``out`` exists as a writable folder or could be created, without creating anything."""
+    out = Path(out)
+    if out.exists():
+        if not out.is_dir():
+            raise IdseError(f"--out: '{out}' exists and is not a folder")
+        if not os.access(out, os.W_OK | os.X_OK):
+            raise IdseError(f"--out: output folder '{out}' is not writable")
+        return out
+    parent = out.absolute().parent
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
+        raise IdseError(f"--out: cannot create output folder '{out}' ('{parent}' is not a writable folder)")
+    return out
+
+
 def prepare_output_dir(out: Path) -> Path:
     """Create ``out`` if needed and check it is writable; an IdseError names it otherwise."""
     out = Path(out)
@@ -60,6 +77,9 @@ def staged_output(out: Path, last: str = "summary.json") -> Iterator[Path]:
     stage = Path(tempfile.mkdtemp(prefix=".staging-", dir=out))
     try:
         yield stage
+        # An old marker must not vouch for a half-replaced set.
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(out / last)
         for item in sorted(stage.iterdir(), key=lambda p: (p.name == last, p.name)):
             target = out / item.name
             if target.is_dir() and not target.is_symlink():

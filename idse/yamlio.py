@@ -5,6 +5,7 @@ Schemas are dataclasses; modules that define them must not use ``from __future__
 """
 
 import dataclasses
+import re
 import types
 import typing
 from pathlib import Path
@@ -69,9 +70,25 @@ def _check(data: Any, schema: Any, path: str) -> None:
             raise IdseError(f"{path}: expected a string, got {data!r}")
 
 
+class _Loader(yaml.SafeLoader):
+    """PyYAML's safe loader with YAML 1.2 floats, so 1e-3 and 8.4e0 are numbers (YAML 1.1 wants 1.0e-3)."""
+
+
+_Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"""^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
+    |[-+]?(?:[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)
+    |\.[0-9_]+(?:[eE][-+]?[0-9]+)?
+    |[-+]?\.(?:inf|Inf|INF)
+    |\.(?:nan|NaN|NAN))$""", re.X),
+    list("-+0123456789."),
+)
+
+
 def parse_yaml_text(text: str, source: str) -> Any:
+    """Parse YAML text; malformed YAML is a one-line IdseError naming the line and column."""
     try:
-        return yaml.safe_load(text)
+        return yaml.load(text, Loader=_Loader)
     except yaml.YAMLError as e:
         mark = getattr(e, "problem_mark", None)
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""

@@ -39,3 +39,22 @@ def test_unknown_configuration_name_is_one_line():
 
 def test_missing_parameter_file_is_one_line(tmp_path):
     assert_one_line_error(run_idse("design", "--params", str(tmp_path / "absent.yaml")), "absent.yaml")
+
+
+def test_scientific_notation_is_a_number_in_parameter_files(tmp_path):
+    params = tmp_path / "params.yaml"
+    params.write_text("base: {mass: 84e-1, radius: 2e-1}\n")
+    proc = run_idse("design", "--params", str(params), "--json")
+    assert proc.returncode == 0, proc.stderr
+    assert '"base_mass_kg": 8.4' in proc.stdout
+
+
+def test_usage_errors_are_one_line():
+    assert_one_line_error(run_idse("design", "--target-radius", "abc"), "--target-radius")
+    assert_one_line_error(run_idse("model"), "ACTION")
+
+
+def test_failed_run_leaves_no_output_folder(tmp_path):
+    out = tmp_path / "never"
+    assert_one_line_error(run_idse("simulate", str(tmp_path / "missing.yaml"), "--out", str(out)), "missing.yaml")
+    assert not out.exists()

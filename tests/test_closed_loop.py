@@ -85,7 +85,7 @@ def test_case_study_writes_every_output_file(case_study_run):
                 "fig13_base_orientation.png", "fig14_base_position.png", "fig15_end_effector.png"}
     assert expected <= names
     assert not [n for n in names if n.startswith(".")]
-    header = (out / "log.csv").read_text().splitlines()[1].split(",")
+    header = (out / "log.csv").read_text().splitlines()[0].split(",")
     for col in ["t", "base_x", "base_y", "base_yaw", "q_joint1", "q_ref_joint1", "q_joint3", "q_ref_joint3",
                 "ee_x", "ee_y", "ee_ref_x", "ee_ref_y", "voltage_joint1", "current_joint3"]:
         assert col in header

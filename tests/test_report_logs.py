@@ -1,5 +1,6 @@
 """Run logs: CSV and .mat round trips and summary metrics against hand-computed answers."""
 
+import csv
 import math
 
 import numpy as np
@@ -44,13 +45,22 @@ def test_csv_round_trip_is_bit_exact(tmp_path):
     for name in log.columns:
         np.testing.assert_array_equal(back[name], log[name])
     assert back.joint_names == ["joint1", "joint3"]
+
+
+def test_csv_metadata_line_round_trips_metadata(tmp_path):
+    log = _log()
+    back = read_csv(write_csv(log, tmp_path / "run.csv", metadata_line=True))
     assert back.metadata == log.metadata
+    np.testing.assert_array_equal(back["t"], log["t"])
 
 
-def test_csv_has_header_row_and_one_row_per_sample(tmp_path):
-    lines = write_csv(_log(), tmp_path / "run.csv").read_text().splitlines()
-    assert lines[1].split(",")[:2] == ["t", "base_x"]
-    assert len(lines) == 2 + 3
+def test_csv_has_header_row_first_and_one_row_per_sample(tmp_path):
+    path = write_csv(_log(), tmp_path / "run.csv")
+    with path.open(newline="") as f:
+        rows = list(csv.reader(f))
+    assert rows[0][:2] == ["t", "base_x"]
+    assert len(rows) == 1 + 3
+    assert all(len(row) == len(rows[0]) for row in rows)
 
 
 def test_mat_columns_load_as_equal_column_vectors(tmp_path):
@@ -120,3 +130,9 @@ def test_summary_metrics_unwraps_base_yaw():
 def test_summary_metrics_omit_metrics_of_absent_columns():
     s = summary_metrics(RunLog({"t": [0.0, 1.0]}, ["joint1"]))
     assert set(s) == {"duration_s"}
+
+
+def test_ee_travel_is_horizontal_like_the_papers_table_plane_figure():
+    log = _log()
+    log.columns["ee_z"] = np.array([0.0, 1.0, 2.0])
+    assert summary_metrics(log)["ee_travel_m"] == pytest.approx(0.5)

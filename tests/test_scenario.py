@@ -65,3 +65,16 @@ def test_plan_accepts_a_simulation_scenario_and_plans_its_trajectory(tmp_path):
     assert proc.returncode == 0, proc.stderr
     header = (tmp_path / "plan.csv").read_text().splitlines()[0].split(",")
     assert [h for h in header if h.startswith("q_")] == ["q_joint1", "q_joint3", "q_joint5"]
+
+
+def test_scientific_notation_in_overrides_is_a_number():
+    s = load_scenario(None, ["plant_time_step_s=5e-4", "controller.gains.kp=[1e1, 2e1]"])
+    assert s.plant_time_step_s == 5e-4 and s.controller.gains.kp == [10.0, 20.0]
+
+
+def test_plan_search_prints_candidates_without_an_output_folder():
+    from tests.conftest import run_idse
+
+    proc = run_idse("plan", "--search")
+    assert proc.returncode == 0, proc.stderr
+    assert "feasible; best first:" in proc.stdout

@@ -11,7 +11,7 @@ import math
 from pathlib import Path
 
 from idse.errors import IdseError
-from idse.fileio import staged_output
+from idse.fileio import check_output_dir, staged_output
 from idse.planning import default_case_study_search, default_case_study_trajectory
 from idse.planning.planner import Planner, plan_trajectory
 from idse.planning.search import best_feasible, search_lines
@@ -27,7 +27,7 @@ HELP = "plan a GJM joint trajectory (default: the paper's case study) and previe
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("scenario", nargs="?", help="plan YAML (config, params_file, trajectory, search); "
                    "default: the case study (configuration case_study, joints 1 and 3)")
-    p.add_argument("--out", required=True, help="output folder for plan.csv, preview.json and model.sdf")
+    p.add_argument("--out", help="output folder for plan.csv, preview.json and model.sdf (required unless --search)")
     p.add_argument("--json", action="store_true", help="print the preview report as JSON")
     p.add_argument("--search", action="store_true",
                    help="scan the scenario's family of straight lines, print the best, and plan the top one")
@@ -68,6 +68,11 @@ def load_scenario(path: str | None) -> PlanScenario:
 
 
 def run(args: argparse.Namespace) -> int:
+    """Plan (and with --search, first rank lines), print the preview, write the files; exit 1 if infeasible."""
+    if args.out is None and not args.search:
+        raise IdseError("--out: required (an output folder for plan.csv, preview.json, model.sdf) unless --search")
+    if args.out is not None:
+        check_output_dir(args.out)
     scenario = load_scenario(args.scenario)
     params = load_parameters(scenario.config, scenario.params_file or None)
     planner = Planner(params)
@@ -95,16 +100,18 @@ def run(args: argparse.Namespace) -> int:
     data["path"] = dict(spec.path.__dict__)
     if search_rows is not None:
         data["search"] = search_rows
-    with staged_output(Path(args.out)) as stage:
-        (stage / "plan.csv").write_text(plan.csv_text())
-        (stage / "preview.json").write_text(json.dumps(data, indent=2) + "\n")
-        (stage / "model.sdf").write_text(arm_sdf(params))
+    if args.out is not None:
+        with staged_output(Path(args.out)) as stage:
+            (stage / "plan.csv").write_text(plan.csv_text())
+            (stage / "preview.json").write_text(json.dumps(data, indent=2) + "\n")
+            (stage / "model.sdf").write_text(arm_sdf(params))
     if args.json:
         print(json.dumps(data, indent=2))
     else:
         print(report.text())
         s = report.summary
-        print(f"wrote {args.out}/plan.csv ({s['samples']} samples, {len(plan.joint_names)} joints: "
-              f"{', '.join(plan.joint_names)}), preview.json, model.sdf; "
+        where = f"wrote {args.out}/plan.csv" if args.out is not None else "planned"
+        print(f"{where} ({s['samples']} samples, {len(plan.joint_names)} joints: "
+              f"{', '.join(plan.joint_names)}){', preview.json, model.sdf' if args.out is not None else ''}; "
               f"final base yaw {math.degrees(plan.base[-1, 2]):.1f} deg")
     return 0 if report.feasible else 1

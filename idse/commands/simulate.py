@@ -27,10 +27,10 @@ def execute(scenario_path: str | None, args: argparse.Namespace) -> int:
     from diagrams.run import execute_scenario
     from diagrams.scenario import load_scenario
     from idse.errors import IdseError
-    from idse.fileio import prepare_output_dir
+    from idse.fileio import check_output_dir
 
     scenario = load_scenario(scenario_path, args.overrides)
-    prepare_output_dir(args.out)
+    check_output_dir(args.out)
     realtime = args.realtime if args.realtime is not None else (1.0 if args.meshcat else 0.0)
     if realtime < 0:
         raise IdseError(f"--realtime: must be zero or positive, got {realtime}")

@@ -34,14 +34,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def load_spec(path: str | None) -> tuple[TuningSpec, object | None]:
-    """(tuning spec, simulation scenario or None) from a YAML file; the default case-study spec without one.
+    """(tuning spec, simulation scenario or None) from a YAML file; without one, the case-study scenario's (so
+    ``idse tune`` prints the gains ``idse case-study`` runs with).
 
     A file whose keys are simulation-scenario fields (``diagrams.scenario``, e.g. ``scenarios/case_study.yaml``)
     is read as a scenario: its tuning section is used with the scenario's configuration, so the gains printed
     are those ``idse simulate`` of that scenario runs with.
     """
     if path is None:
-        return TuningSpec(), None
+        from diagrams.scenario import Scenario
+
+        scenario = Scenario()
+        return dataclasses.replace(scenario.tuning, configuration=scenario.config), scenario
     try:
         text = Path(path).read_text()
     except OSError as e:

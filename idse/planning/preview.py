@@ -120,10 +120,11 @@ def preview_plan(plan, params: ArmParameters) -> PreviewReport:
         "base_on_table", not bad.any(), _first(t, bad), float(margin.min()), 0.0,
         f"smallest margin of the base disc (r = {r} m) to the table edge {margin.min() * 100:.1f} cm"))
     # Air supply.
-    ok = plan.duration <= pv.air_supply_s
+    air = pv.air_supply_s if pv.air_supply_s > 0 else params.base.air_supply_s
+    ok = plan.duration <= air
     checks.append(CheckResult(
-        "air_supply", ok, None if ok else pv.air_supply_s, plan.duration, pv.air_supply_s,
-        f"run of {plan.duration:.1f} s against {pv.air_supply_s:.0f} s of air"))
+        "air_supply", ok, None if ok else air, plan.duration, air,
+        f"run of {plan.duration:.1f} s against {air:.0f} s of air"))
     # Notes.
     ee_off = (np.abs(plan.ee[:, 0]) > hx) | (np.abs(plan.ee[:, 1]) > hy)
     if ee_off.any():
@@ -148,7 +149,8 @@ def preview_plan(plan, params: ArmParameters) -> PreviewReport:
         "ee_task": plan.ee_task,
         "joint_names": list(plan.joint_names),
         "samples": int(t.size),
-        "ee_travel_m": float(steps.sum()),
+        "ee_travel_m": float(np.linalg.norm(plan.ee[:, :2] - plan.ee[0, :2], axis=1).max()),
+        "ee_predicted_path_length_m": float(steps.sum()),
         "ee_displacement_m": float(np.linalg.norm(plan.ee[-1] - plan.ee[0])),
         "ee_path_length_m": float(plan.extras["path_length"]),
         "ee_max_deviation_m": float(dev.max()),

@@ -6,15 +6,11 @@ Units are SI: metres, radians, seconds. Positions are in the world frame, whose 
 import math
 from dataclasses import dataclass, field
 
-from models.parameters import BaseParameters
-
 MODES = ("ee", "concurrent", "zero_disturbance")
 EE_TASKS = ("auto", "xy", "xyz", "xy_yaw", "pose")
 HOLD_BASE = ("yaw", "pose")
 PATH_KINDS = ("line", "circle", "waypoints")
 TIMINGS = ("quintic", "cubic")
-AIR_SUPPLY_S = BaseParameters().air_supply_s
-"""s; paper section 2.2: the base's air tank runs the bearings for up to 2 minutes (models/parameters.py)."""
 
 
 @dataclass
@@ -55,8 +51,9 @@ class PreviewSpec:
     """Smallest singular value of the task GJM below which the plan counts as singular (m/rad for EE rows)."""
     speed_fraction: float = 1.0
     """Allowed joint speed as a fraction of each joint servo's no-load speed."""
-    air_supply_s: float = AIR_SUPPLY_S
-    """s of air-bearing operation (paper: up to 2 minutes)."""
+    air_supply_s: float = 0.0
+    """s of air-bearing operation; 0 (default) takes the base's ``air_supply_s`` from the arm parameters
+    (paper: up to 2 minutes)."""
 
 
 @dataclass

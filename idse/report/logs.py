@@ -74,8 +74,12 @@ def _header_line(log: RunLog) -> str:
     return CSV_MAGIC + json.dumps({"joint_names": log.joint_names, "metadata": log.metadata}, default=str)
 
 
-def write_csv(log: RunLog, path: Path) -> Path:
-    """Write ``log`` as CSV (a JSON comment line, a header row, one row per sample, exact %.17g) atomically."""
+def write_csv(log: RunLog, path: Path, metadata_line: bool = False) -> Path:
+    """Write ``log`` as CSV (header row first, one row per sample, exact %.17g) atomically.
+
+    ``metadata_line`` puts a ``# idse-run-log {json}`` comment before the header (joint names and metadata);
+    off by default, since spreadsheet and MATLAB ``readtable`` users expect the header on the first line.
+    """
     path = Path(path)
     names = list(log.columns)
     for name in names:
@@ -83,7 +87,8 @@ def write_csv(log: RunLog, path: Path) -> Path:
             raise IdseError(f"run log: column name '{name}' cannot go into a CSV header")
     data = np.column_stack([log.columns[n] for n in names]) if len(log) else np.zeros((0, len(names)))
     buf = io.StringIO()
-    buf.write(_header_line(log) + "\n")
+    if metadata_line:
+        buf.write(_header_line(log) + "\n")
     buf.write(",".join(names) + "\n")
     np.savetxt(buf, data, fmt="%.17g", delimiter=",")
     atomic_write_text(path, buf.getvalue())
@@ -196,7 +201,8 @@ def summary_metrics(log: RunLog) -> dict[str, float]:
     - ``duration_s``: last minus first sample time.
     - ``base_rotation_deg``: largest |yaw - yaw(0)| (yaw unwrapped), deg.
     - ``base_translation_m``: largest distance of (base_x, base_y) from its start.
-    - ``ee_travel_m``: largest straight-line distance of the EE (x, y and z when logged) from its start.
+    - ``ee_travel_m``: largest horizontal (x, y) distance of the EE from its start, the paper's "moves over
+      60 cm" in the table plane (the same definition as the planner's preview).
     - ``ee_path_length_m``: length of the sampled EE path (x, y and z when logged).
     - ``ee_tracking_error_rms_m`` / ``ee_tracking_error_max_m``: RMS / max over samples of the xy distance
       between (ee_x, ee_y) and (ee_ref_x, ee_ref_y).
@@ -215,7 +221,7 @@ def summary_metrics(log: RunLog) -> dict[str, float]:
         out["base_translation_m"] = _max_displacement(log["base_x"], log["base_y"])
     if log.has("ee_x", "ee_y"):
         ee = [log["ee_x"], log["ee_y"]] + ([log["ee_z"]] if log.has("ee_z") else [])
-        out["ee_travel_m"] = _max_displacement(*ee)
+        out["ee_travel_m"] = _max_displacement(log["ee_x"], log["ee_y"])
         pts = np.column_stack(ee)
         out["ee_path_length_m"] = float(np.sum(np.linalg.norm(np.diff(pts, axis=0), axis=1)))
     if log.has("ee_x", "ee_y", "ee_ref_x", "ee_ref_y"):
