@@ -80,6 +80,10 @@ def gains_for(scenario: Scenario, params: ArmParameters, plan) -> tuple[dict, ob
     samples = [list(map(float, row)) for row in plan.q[::step]]
     spec = dataclasses.replace(scenario.tuning, configuration=scenario.config, joints=joints, samples=samples)
     result = tune_configuration(spec, params, verify=False)
+    unmet = result.unmet_linear()
+    if unmet:
+        raise IdseError(f"tuning.criteria: cannot be met by any PID on the linear model: {'; '.join(unmet)} "
+                        "(relax them, or give controller.gains)")
     return result.gains(), result
 
 

@@ -58,10 +58,18 @@ def test_bad_spec_is_a_one_line_error_naming_the_field(tmp_path, yaml_text, word
     _one_line_error(_run(str(spec), "--no-verify"), *words)
 
 
-def test_strict_exits_1_when_a_criterion_is_missed(tmp_path):
+def test_strict_best_effort_exits_1_when_a_criterion_is_missed(tmp_path):
     # Joint 1 cannot rise in 0.35 s with Kd held to 0.65 V s/rad (its damping comes from the motor alone).
     spec = tmp_path / "spec.yaml"
     spec.write_text("joints: [joint1]\nmax_kd: 0.65\n")
-    proc = _run(str(spec), "--no-verify", "--strict")
+    proc = _run(str(spec), "--no-verify", "--strict", "--best-effort")
     assert proc.returncode == 1, proc.stderr
     assert "all criteria met: NO" in proc.stdout
+
+
+def test_impossible_criterion_is_a_one_line_error_and_writes_nothing(tmp_path):
+    spec = tmp_path / "spec.yaml"
+    spec.write_text("joints: [joint3]\ncriteria: {rise_time_s: 0.001, settling_time_s: 0.002}\n")
+    out = tmp_path / "out"
+    _one_line_error(_run(str(spec), "--no-verify", "--out", str(out)), "rise_time_s")
+    assert not out.exists()

@@ -28,6 +28,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="take I_eff over the planned trajectory (the scenario's, or the case-study line) instead of "
                         "a grid over the joint limits (a scenario file implies it unless its spec lists samples)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
+    p.add_argument("--best-effort", action="store_true",
+                   help="report the best gains even when a design criterion cannot be met (otherwise an error)")
     p.add_argument("--strict", action="store_true",
                    help="exit with status 1 unless every criterion is met (linear and digital-PID nonlinear)")
     p.add_argument("--out", help="folder to write tuning.json and step_response.png into (atomically)")
@@ -128,6 +130,10 @@ def run(args: argparse.Namespace) -> int:
     if not spec.samples and (args.along_plan or scenario is not None):
         spec.samples = plan_samples(params, scenario)
     result = tune_configuration(spec, params, verify=not args.no_verify)
+    unmet = result.unmet_linear()
+    if unmet and not args.best_effort:
+        raise IdseError(f"criteria: cannot be met by any PID on the linear model: {'; '.join(unmet)} "
+                        "(relax them, or --best-effort to see the closest gains)")
     raw = result.as_dict()
     data = _finite(raw)
     text = json.dumps(data, indent=2)

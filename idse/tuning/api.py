@@ -92,6 +92,20 @@ class TuningResult:
         """{joint: {Kp, Ki, Kd}} in SI units."""
         return {j.joint: {"Kp": j.pid.Kp, "Ki": j.pid.Ki, "Kd": j.pid.Kd} for j in self.joints}
 
+    def unmet_linear(self) -> list[str]:
+        """'joint: criterion (achieved)' for every design criterion the tuned gains miss on the linear model."""
+        out = []
+        for j in self.joints:
+            m = j.pid.linear.metrics
+            values = {"rise_time_s": m.rise_time_s, "overshoot_percent": m.overshoot_percent,
+                      "settling_time_s": m.settling_time_s, "steady_state_error": m.steady_state_error,
+                      "peak_current_a": m.peak_current_a, "phase_margin_deg": j.pid.linear.phase_margin_deg}
+            for name, ok in j.pid.met.items():
+                if not ok:
+                    achieved = values.get(name)
+                    out.append(f"{j.joint}: {name}" + (f" (best {achieved:.4g})" if achieved is not None else ""))
+        return out
+
     def all_met(self) -> bool:
         """Whether every joint meets every criterion, linear and (when run) nonlinear with the digital PID.
 
