@@ -74,6 +74,7 @@ def validate_parameters(params: ArmParameters) -> None:
         raise IdseError(
             f"base.com_height: must be below base.height ({params.base.height}), got {params.base.com_height}"
         )
+    positive("gravity", params.gravity)
     positive("table.size_x", params.table.size_x)
     positive("table.size_y", params.table.size_y)
     positive("table.thickness", params.table.thickness)

@@ -132,6 +132,8 @@ class ArmParameters:
     elsewhere (all three offer torque mode, which the model-based scheme needs)."""
     ballast: list[Ballast] = field(default_factory=list)
     locked: list[LockedJoint] = field(default_factory=list)
+    gravity: float = 9.80665
+    """m/s^2 along world -z. ASSUMED standard gravity (CGPM 1901); Toronto's local value is 0.03 % lower."""
 
 
 @dataclass

@@ -53,6 +53,7 @@ class ArmHandles:
 def add_arm(plant: MultibodyPlant, params: ArmParameters) -> ModelInstanceIndex:
     """Parse the arm of ``params`` into ``plant`` (not yet finalized)."""
     (instance,) = Parser(plant).AddModelsFromString(arm_sdf(params), "sdf")
+    plant.mutable_gravity_field().set_gravity_vector([0.0, 0.0, -params.gravity])
     return instance
 
 

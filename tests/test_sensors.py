@@ -11,7 +11,7 @@ from pydrake.trajectories import PiecewisePolynomial
 
 from idse.units import STANDARD_GRAVITY
 from models.configurations import named_configuration
-from models.parameters import CameraParameters, ImuParameters, servo_catalog
+from models.parameters import ArmParameters, CameraParameters, ImuParameters, servo_catalog
 from systems.motor import DcMotors
 from systems.sensors import (
     CameraMark,
@@ -62,9 +62,10 @@ def test_gyro_reads_131_lsb_per_degree_per_second():
 
 def test_accelerometer_at_rest_reads_plus_one_g_at_16384_lsb_per_g():
     s = spinning_imu(0.0)
-    expected_z = round(9.81 / STANDARD_GRAVITY * 16384)  # Drake's gravity is 9.81 m/s^2
+    g = 9.81  # the one-joint test plant keeps Drake's default gravity
+    expected_z = round(g / STANDARD_GRAVITY * 16384)
     np.testing.assert_array_equal(s["accel_raw"][-1], [0, 0, expected_z])
-    assert s["accel"][-1, 2] == pytest.approx(9.81, abs=1e-3)
+    assert s["accel"][-1, 2] == pytest.approx(g, abs=1e-3)
 
 
 def test_gyro_saturates_and_flags_at_32767():
@@ -106,7 +107,7 @@ def test_add_imu_mounts_on_the_base_and_on_link6_of_the_arm():
     Simulator(diagram, ctx).AdvanceTo(0.015)
     for ports in (base, ee):
         acc = ports["accel_raw"].Eval(ports["accel_raw"].get_system().GetMyContextFromRoot(ctx))
-        assert acc[2] == round(9.81 / STANDARD_GRAVITY * 16384)
+        assert acc[2] == round(ArmParameters().gravity / STANDARD_GRAVITY * 16384)
 
 
 def encoder_reads(angles, period: float = 0.01, delay: int = 0):
@@ -260,7 +261,7 @@ def test_ideal_imu_gives_the_exact_specific_force():
     ctx = diagram.CreateDefaultContext()
     diagram.get_input_port(0).FixValue(ctx, [0.0, 0.0])
     acc = ports["accel"].Eval(ports["accel"].get_system().GetMyContextFromRoot(ctx))
-    np.testing.assert_allclose(acc, [0.0, 0.0, 9.81], atol=1e-9)
+    np.testing.assert_allclose(acc, [0.0, 0.0, ArmParameters().gravity], atol=1e-9)
     assert not ports.HasOutputPort("gyro_raw")
 
 
