@@ -11,7 +11,7 @@ trajectory:
   ee_task: xy
   path: {kind: line, direction: [-1.0, 0.0, 0.0], length: 0.1}
   duration_s: 10.0
-  start_joints: {joint2: 0.6, joint3: 1.4, joint4: 1.0, joint5: -1.0}
+  start_joints: {joint2: -0.6, joint3: 1.4, joint4: 0.5, joint5: -1.0}   # arm raised: the EE stays 0.5 m above the table
   base: {displacement: [0.0, 0.01], rotation: 0.1}
   preview: {singular_threshold: 0.005}
 controller:
