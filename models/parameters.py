@@ -10,6 +10,8 @@ import dataclasses
 import math
 from dataclasses import dataclass, field
 
+from idse.units import rpm_to_rad_s
+
 JOINT_NAMES: tuple[str, ...] = ("joint1", "joint2", "joint3", "joint4", "joint5", "joint6")
 LINK_NAMES: tuple[str, ...] = ("link1", "link2", "link3", "link4", "link5", "link6")
 
@@ -171,7 +173,7 @@ class ServoParameters:
     @property
     def no_load_speed(self) -> float:
         """rad/s at the output shaft."""
-        return self.no_load_speed_rpm * 2.0 * math.pi / 60.0
+        return rpm_to_rad_s(self.no_load_speed_rpm)
 
     @property
     def resistance(self) -> float:
@@ -226,6 +228,8 @@ class ServoRegisters:
 def servo_catalog() -> dict[str, ServoParameters]:
     """The MX-T servos the arm can carry, by name."""
     return {
+        # Rotor inertias of all three are ASSUMED (not published), scaled with motor size: see
+        # ServoParameters.rotor_inertia.
         "MX-28T": ServoParameters(
             model_number=29, stall_torque=2.5, stall_current=1.4, no_load_speed_rpm=55.0,
             gear_ratio=193.0, rotor_inertia=0.6e-7, torque_mode=False,

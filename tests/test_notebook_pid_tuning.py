@@ -1,6 +1,5 @@
 """The PID tuning notebook runs top to bottom (shortened mode) and is committed without outputs."""
 
-import os
 from pathlib import Path
 
 import nbformat
@@ -26,4 +25,3 @@ def test_notebook_executes_in_fast_mode(monkeypatch):
     assert "tuned PID" in text and "joint3" in text
     images = [o for c in nb.cells if c.cell_type == "code" for o in c.outputs if "image/png" in o.get("data", {})]
     assert images
-    assert os.environ["IDSE_NOTEBOOK_FAST"] == "1"

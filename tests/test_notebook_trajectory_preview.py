@@ -1,6 +1,5 @@
 """The trajectory-preview notebook runs top to bottom in its fast mode and is stored without outputs."""
 
-import os
 from pathlib import Path
 
 import nbformat
@@ -24,4 +23,3 @@ def test_notebook_executes_in_fast_mode(monkeypatch):
                    resources={"metadata": {"path": str(NOTEBOOK.parent)}}).execute()
     text = "".join(o.get("text", "") for c in nb.cells if c.cell_type == "code" for o in c.outputs)
     assert "feasible: yes" in text and "feasible: NO" in text
-    assert os.environ["IDSE_NOTEBOOK_FAST"] == "1"
