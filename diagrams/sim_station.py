@@ -137,16 +137,11 @@ def add_measurements(builder: DiagramBuilder, ports: PortSet, scenario: Scenario
     bus = inst.bus
     plant = handles.plant
     n = len(handles.joint_names)
+    mounts = {"imu_base": "base", "imu_ee": "link6"}
     if inst.enabled:
-        from idse.units import CURRENT_A_PER_UNIT
-
-        nx = plant.num_positions() + plant.num_velocities()
-        enc = sensors.add_joint_encoder_leaves(builder, n, bus.period_s, bus.measurement_delay_samples,
-                                               state_select=(nx, handles.joint_q), quantize=inst.encoder_quantization)
-        builder.Connect(plant.get_state_output_port(), enc.input("joint_position"))
-        cur = sensors.add_sampled_quantizer(builder, "present_current", n, bus.period_s, bus.measurement_delay_samples,
-                                            CURRENT_A_PER_UNIT if inst.encoder_quantization else None)
-        builder.Connect(current_port, cur.input("u"))
+        enc, cur, imus = sensors.add_bus_sensors(builder, handles, current_port, mounts, bus, inst.imu,
+                                                 quantize=inst.encoder_quantization, noise=inst.sensor_noise,
+                                                 seed=scenario.seed + 1)
         ports.export_output(enc["position"], "arm.position_measured")
         ports.export_output(enc["velocity_estimated"], "arm.velocity_estimated")
         ports.export_output(cur["y"], "arm.current_measured")
@@ -163,11 +158,7 @@ def add_measurements(builder: DiagramBuilder, ports: PortSet, scenario: Scenario
     camera = sensors.add_camera_measurement(builder, handles, params, inst.camera, ideal=not inst.enabled,
                                             noise=inst.sensor_noise, seed=scenario.seed)
     ports.export_output(camera, "base.mark_position")
-    mounts = {"imu_base": "base", "imu_ee": "link6"}
-    if inst.enabled:
-        imus = sensors.add_imus(builder, handles, mounts, inst.imu, noise=inst.sensor_noise, seed=scenario.seed + 1,
-                                delay_samples=bus.measurement_delay_samples)
-    else:
+    if not inst.enabled:
         imus = {m: sensors.add_imu(builder, handles, body, inst.imu, name=m, ideal=True) for m, body in mounts.items()}
     for mount, imu in imus.items():
         ports.export_output(imu["gyro"], f"{mount}.gyro")

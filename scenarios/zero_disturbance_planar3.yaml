@@ -11,3 +11,8 @@ trajectory:
 controller:
   scheme: firmware_pid
 settle_s: 1.0
+tuning:
+  # Joint 5 drives only links 5-6 (I_eff about 0.011 kg m^2): the MX-64's back-EMF damping alone overdamps it
+  # (zeta about 2 at the resonance-limited Kp), so its step rises in about 0.4 s; the default 0.35 s rise and
+  # 0.6 s settling cannot be met without exceeding the structural-resonance limit.
+  criteria: {rise_time_s: 0.45, settling_time_s: 0.8}

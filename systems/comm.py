@@ -119,6 +119,40 @@ def add_symbolic_block(builder: DiagramBuilder, name: str, inputs: Sequence[tupl
     return in_ports, out_ports
 
 
+def add_merged_symbolic_block(builder: DiagramBuilder, name: str, blocks: Sequence[tuple], time_period: float):
+    """Several discrete symbolic blocks of one ``time_period`` as ONE ``SymbolicVectorSystem`` (one Multiplexer and
+    one Demultiplexer around it): fewer leaves in the loop, each costing per plant step whether evaluated or not.
+
+    ``blocks``: list of (inputs, build, num_states) as ``add_symbolic_block`` takes them; each ``build`` sees only
+    its own inputs and its slice of the state, so the merged system updates exactly as the separate ones would
+    (same expressions, same sampling instants). Returns ([(in_ports, out_ports, state_offset) per block], the
+    merged ``SymbolicVectorSystem``).
+    """
+    all_inputs, offsets, total = [], [], 0
+    for j, (inputs, _build, num_states) in enumerate(blocks):
+        all_inputs += [(f"{j}:{spec[0]}", *spec[1:]) for spec in inputs]
+        offsets.append(total)
+        total += num_states
+
+    def build(u, x):
+        outs, dyn = [], []
+        for j, (inputs, build_j, num_states) in enumerate(blocks):
+            u_j = {spec[0]: u[f"{j}:{spec[0]}"] for spec in inputs}
+            o, d = build_j(u_j, x[offsets[j]:offsets[j] + num_states])
+            outs += [(f"{j}:{port}", exprs) for port, exprs in o]
+            dyn += list(d) if num_states else []
+        return outs, dyn
+
+    in_ports, out_ports = add_symbolic_block(builder, name, all_inputs, build, total, time_period)
+    system = [s for s in builder.GetSystems() if isinstance(s, SymbolicVectorSystem)][-1]
+    result = []
+    for j in range(len(blocks)):
+        tag = f"{j}:"
+        result.append(({k[len(tag):]: v for k, v in in_ports.items() if k.startswith(tag)},
+                       {k[len(tag):]: v for k, v in out_ports.items() if k.startswith(tag)}, offsets[j]))
+    return result, system
+
+
 def export_ports(builder: DiagramBuilder, in_ports: dict, out_ports: dict) -> None:
     """Export the named ports returned by ``add_symbolic_block`` under their names."""
     for name, port in in_ports.items():
@@ -254,15 +288,22 @@ _STATE_INITIALIZERS: dict[int, object] = {}
 """id(system) -> fn(system_context, value) for symbolic blocks whose state layout only their builder knows."""
 
 
-def register_state_initializer(system, fn) -> None:
-    """Let ``initialize_holds`` set ``system``'s state from the value its outputs should start at."""
-    _STATE_INITIALIZERS[id(system)] = (system, fn)
+def register_state_initializer(system, fn, by_output: bool = False) -> None:
+    """Let ``initialize_holds`` set ``system``'s state from the value its outputs should start at.
+
+    ``by_output``: ``fn(context, value, output)`` also gets the index of the Demultiplexer output the value was
+    given for (None if not reached through one) and returns whether it set anything (a merged block)."""
+    _STATE_INITIALIZERS[id(system)] = (system, fn, by_output)
 
 
-def _set_system(system, value: np.ndarray, root_context) -> bool:
+def _set_system(system, value: np.ndarray, root_context, output=None) -> bool:
     """Set a hold-like leaf's state so that its output starts at ``value``; True if it was one."""
     if id(system) in _STATE_INITIALIZERS:
-        _STATE_INITIALIZERS[id(system)][1](system.GetMyMutableContextFromRoot(root_context), value)
+        _, fn, by_output = _STATE_INITIALIZERS[id(system)]
+        context = system.GetMyMutableContextFromRoot(root_context)
+        if by_output:
+            return bool(fn(context, value, output))
+        fn(context, value)
         return True
     if isinstance(system, (ZeroOrderHold, DiscreteTimeDelay)):
         ctx = system.GetMyMutableContextFromRoot(root_context)
@@ -285,16 +326,16 @@ def _downstream(parent: Diagram, system, port_index: int, value: np.ndarray, roo
     return 0
 
 
-def _upstream(parent: Diagram, system, port_index: int, value: np.ndarray, root_context) -> int:
+def _upstream(parent: Diagram, system, port_index: int, value: np.ndarray, root_context, output=None) -> int:
     """Initialize the hold or latch that produces output ``port_index`` of ``system`` (inside ``parent``)."""
     if isinstance(system, Diagram):
         inner, index = system.get_output_port_locator(port_index)
         return _upstream(system, inner, index, value, root_context)
-    if _set_system(system, value, root_context):
+    if _set_system(system, value, root_context, output):
         return 1
     if isinstance(system, Demultiplexer):
         src = parent.connection_map().get((system, system.get_input_port().get_index()))
-        return 0 if src is None else _upstream(parent, src[0], src[1], value, root_context)
+        return 0 if src is None else _upstream(parent, src[0], src[1], value, root_context, int(port_index))
     return 0
 
 

@@ -27,6 +27,7 @@ from idse.units import ENCODER_CENTER_COUNT, ENCODER_COUNTS_PER_REV, STANDARD_GR
 from models.parameters import ArmParameters, BusParameters, CameraParameters, ImuParameters, replace
 from systems.comm import (
     BlockPorts,
+    add_merged_symbolic_block,
     add_symbolic_block,
     clip_expression,
     export_ports,
@@ -39,6 +40,17 @@ from systems.comm import (
 RAW_LIMIT = 32767.0
 """MPU-6000 16-bit two's-complement output; a sample at +-32767 (or -32768) is flagged saturated."""
 _RAD_PER_DEG = math.pi / 180.0
+
+
+def _keep(rows: list, names: Sequence[str] | None) -> list:
+    """The (port name, expressions) rows named in ``names`` (all if None): a flat block built with only the ports
+    its caller connects has fewer leaves and cache entries in the loop (a single port needs no Demultiplexer)."""
+    if names is None:
+        return rows
+    unknown = set(names) - {name for name, _ in rows}
+    if unknown:
+        raise IdseError(f"outputs: unknown port(s) {sorted(unknown)} (known: {', '.join(n for n, _ in rows)})")
+    return [row for row in rows if row[0] in names]
 
 
 # ------------------------------------------------------------------------------------------------------------
@@ -58,11 +70,22 @@ def accel_lsb_per_m_s2(params: ImuParameters) -> float:
 
 def add_imu_group_leaves(builder: DiagramBuilder, plant: MultibodyPlant, mounts: Sequence[tuple],
                          params: ImuParameters | None = None, delay_samples: int = 0,
-                         name: str = "imu") -> list[BlockPorts]:
+                         name: str = "imu", outputs: Sequence[str] | None = None) -> list[BlockPorts]:
     """Add several IMUs sharing one digitizer (fewer leaves in the loop); ``mounts`` = [(body, X_BS, seed), ...].
 
-    Returns one ``BlockPorts`` per mount, with the ``Imu`` port names.
+    Returns one ``BlockPorts`` per mount, with the ``Imu`` port names (only those in ``outputs`` if given).
     """
+    return _add_imu_group(builder, plant, mounts, params, delay_samples, name, outputs)[0]
+
+
+def _add_imu_group(builder: DiagramBuilder, plant: MultibodyPlant, mounts: Sequence[tuple], params, delay_samples: int,
+                   name: str, outputs: Sequence[str] | None, extra_blocks: Sequence[tuple] = ()):
+    """``add_imu_group_leaves`` whose digitizer also evaluates ``extra_blocks`` ((inputs, build, num_states) of
+    other blocks sampled at the IMU period, see ``systems.comm.add_merged_symbolic_block``); returns
+    (IMU ports, [(in_ports, out_ports, state_offset) per extra block], the merged system or None)."""
+    keep = None if outputs is None else set(outputs)
+    if keep is not None and not keep <= {"gyro_raw", "accel_raw", "gyro", "accel", "saturated"}:
+        raise IdseError(f"imu outputs: unknown port(s) in {sorted(keep)}")
     params = params or ImuParameters()
     if not params.rate_hz > 0:
         raise IdseError(f"imu.rate_hz: must be positive, got {params.rate_hz}")
@@ -108,10 +131,18 @@ def add_imu_group_leaves(builder: DiagramBuilder, plant: MultibodyPlant, mounts:
                 (f"{k}:accel", [out[3 + i] / a_scale for i in range(3)]),
                 (f"{k}:saturated", [if_then_else(sabs(out[i]) >= RAW_LIMIT, 1.0, 0.0) for i in range(6)]),
             ]
+        if keep is not None:
+            outputs = [row for row in outputs if row[0].split(":", 1)[1] in keep]
         return outputs, dynamics
 
     inputs = [(f"{kind}{k}", 3) for k in range(len(mounts)) for kind in ("gyro", "accel")]
-    dig_in, dig_out = add_symbolic_block(builder, f"{name}_digitizer", inputs, build, per * len(mounts), period)
+    if extra_blocks:
+        merged, system = add_merged_symbolic_block(builder, f"{name}_digitizer",
+                                                   [(inputs, build, per * len(mounts)), *extra_blocks], period)
+        (dig_in, dig_out, _), extra_ports = merged[0], merged[1:]
+    else:
+        dig_in, dig_out = add_symbolic_block(builder, f"{name}_digitizer", inputs, build, per * len(mounts), period)
+        extra_ports, system = [], None
     result = []
     for k, (gyro, accel) in enumerate(sensors):
         builder.Connect(gyro.get_output_port(), dig_in[f"gyro{k}"])
@@ -124,7 +155,7 @@ def add_imu_group_leaves(builder: DiagramBuilder, plant: MultibodyPlant, mounts:
         }
         outs = {key.split(":", 1)[1]: port for key, port in dig_out.items() if key.startswith(f"{k}:")}
         result.append(BlockPorts(ins, outs))
-    return result
+    return result, extra_ports, system
 
 
 def add_imu_leaves(builder: DiagramBuilder, plant: MultibodyPlant, body, X_BS: RigidTransform | None = None,
@@ -211,12 +242,20 @@ def add_imu(builder: DiagramBuilder, plant, body, params: ImuParameters | None =
 
 
 def add_imus(builder: DiagramBuilder, plant, mounts: dict, params: ImuParameters | None = None, *,
-             noise: bool = True, seed: int = 0, delay_samples: int = 0) -> dict[str, BlockPorts]:
+             noise: bool = True, seed: int = 0, delay_samples: int = 0,
+             outputs: Sequence[str] | None = None) -> dict[str, BlockPorts]:
     """Several IMUs sharing one digitizer (3 leaves fewer per extra IMU than separate ``add_imu`` calls).
 
     ``mounts``: name -> body, body name, or (body, X_BS). IMU k is seeded ``seed + k``. Returns name ->
-    ``BlockPorts`` with the ``Imu`` output names, wired to the plant like ``add_imu``.
+    ``BlockPorts`` with the ``Imu`` output names (only those in ``outputs`` if given), wired to the plant like
+    ``add_imu``.
     """
+    return _add_imus(builder, plant, mounts, params, noise, seed, delay_samples, outputs)[0]
+
+
+def _add_imus(builder, plant, mounts: dict, params, noise: bool, seed: int, delay_samples: int, outputs,
+              extra_blocks: Sequence[tuple] = ()):
+    """``add_imus`` with ``extra_blocks`` merged into the digitizer (see ``_add_imu_group``)."""
     instance = plant.instance if hasattr(plant, "plant") else None
     plant = plant.plant if hasattr(plant, "plant") else plant
     params = params or ImuParameters()
@@ -229,7 +268,8 @@ def add_imus(builder: DiagramBuilder, plant, mounts: dict, params: ImuParameters
         if isinstance(body, str):
             body = plant.GetBodyByName(body, instance) if instance is not None else plant.GetBodyByName(body)
         resolved.append((body, X_BS, seed + k))
-    groups = add_imu_group_leaves(builder, plant, resolved, params, delay_samples)
+    groups, extra_ports, system = _add_imu_group(builder, plant, resolved, params, delay_samples, "imu", outputs,
+                                                 extra_blocks)
     sources = {
         "body_poses": plant.get_body_poses_output_port(),
         "body_spatial_velocities": plant.get_body_spatial_velocities_output_port(),
@@ -239,7 +279,7 @@ def add_imus(builder: DiagramBuilder, plant, mounts: dict, params: ImuParameters
         for port_name, targets in ports.inputs.items():
             for t in targets:
                 builder.Connect(sources[port_name], t)
-    return dict(zip(mounts, groups))
+    return dict(zip(mounts, groups)), extra_ports, system
 
 
 # ------------------------------------------------------------------------------------------------------------
@@ -249,12 +289,24 @@ def add_imus(builder: DiagramBuilder, plant, mounts: dict, params: ImuParameters
 
 def add_joint_encoder_leaves(builder: DiagramBuilder, n: int, period: float, delay_samples: int = 0,
                              counts_per_rev: int = ENCODER_COUNTS_PER_REV, state_select=None,
-                             quantize: bool = True) -> BlockPorts:
+                             quantize: bool = True, outputs: Sequence[str] | None = None) -> BlockPorts:
     """Add the ``JointEncoders`` leaves flat into ``builder`` (arguments as ``JointEncoders``); returns its ports.
 
     ``state_select`` = (width, indices): the input takes a wider vector (the plant state) and reads the indices.
     ``quantize`` False keeps the sampling, delay and finite difference but not the rounding to counts.
+    ``outputs``: build only these ports (default all three).
     """
+    spec, build, num_states, initial = _joint_encoder_parts(n, period, delay_samples, counts_per_rev, state_select,
+                                                            quantize, outputs)
+    ports = BlockPorts(*add_symbolic_block(builder, "joint_encoders", [spec], build, num_states, period))
+    register_state_initializer(ports.input("joint_position").get_system(),
+                               lambda context, angles: context.SetDiscreteState(initial(angles)))
+    return ports
+
+
+def _joint_encoder_parts(n: int, period: float, delay_samples: int, counts_per_rev: int, state_select, quantize: bool,
+                         keep: Sequence[str] | None):
+    """(input spec, build, number of states, initial state from angles) of ``JointEncoders``."""
     if n < 1 or not period > 0 or delay_samples < 0:
         raise IdseError(f"encoder: need n >= 1, period > 0, delay >= 0; got {n}, {period}, {delay_samples}")
     per_rad = counts_per_rev / (2.0 * math.pi)
@@ -276,19 +328,17 @@ def add_joint_encoder_leaves(builder: DiagramBuilder, n: int, period: float, del
             ("position", [pub_c[i] / per_rad for i in range(n)]),
             ("velocity_estimated", list(pub_v)),
         ]
-        return outputs, dynamics
+        return _keep(outputs, keep), dynamics
 
     spec = ("joint_position", n) if state_select is None else ("joint_position", *state_select)
-    ports = BlockPorts(*add_symbolic_block(builder, "joint_encoders", [spec], build, 2 * n + 1 + 2 * n * d, period))
 
-    def initial(context, angles: np.ndarray) -> None:
+    def initial(angles: np.ndarray) -> np.ndarray:
         """Counts of ``angles`` in every register slot, zero speed, 'started' set: no spike on the first read."""
         c = np.clip(np.rint(angles * per_rad) if quantize else angles * per_rad, -center, counts_per_rev - 1 - center)
         pair = np.concatenate([c, np.zeros(n)])
-        context.SetDiscreteState(np.concatenate([pair, [1.0], np.tile(pair, d)]))
+        return np.concatenate([pair, [1.0], np.tile(pair, d)])
 
-    register_state_initializer(ports.input("joint_position").get_system(), initial)
-    return ports
+    return spec, build, 2 * n + 1 + 2 * n * d, initial
 
 
 class JointEncoders(Diagram):
@@ -327,15 +377,80 @@ def add_sampled_quantizer(builder: DiagramBuilder, name: str, width: int, period
     """Sample ``u`` every ``period``, round to multiples of ``step`` (None: no rounding), publish ``delay_samples``
     samples late as ``y``: a bus register read (e.g. present current in 4.5 mA units)."""
     d = delay_samples
+    build, num_states = _sampled_quantizer_parts(width, delay_samples, step)
+    ports = BlockPorts(*add_symbolic_block(builder, name, [("u", width)], build, num_states, period))
+    register_state_initializer(ports.input("u").get_system(),
+                               lambda ctx, value: ctx.SetDiscreteState(np.tile(value, d + 1)))
+    return ports
+
+
+def _sampled_quantizer_parts(width: int, d: int, step: float | None):
+    """(build, number of states) of ``add_sampled_quantizer``; the initial state of a value is it tiled d + 1 times."""
 
     def build(u, x):
         new = [round_expression(u["u"][i] / step) * step if step else 1.0 * u["u"][i] for i in range(width)]
         return [("y", list(x[width * d:width * (d + 1)]))], new + [x[i] for i in range(width * d)]
 
-    ports = BlockPorts(*add_symbolic_block(builder, name, [("u", width)], build, width * (d + 1), period))
-    register_state_initializer(ports.input("u").get_system(),
-                               lambda ctx, value: ctx.SetDiscreteState(np.tile(value, d + 1)))
-    return ports
+    return build, width * (d + 1)
+
+
+def add_bus_sensors(builder: DiagramBuilder, handles, current, mounts: dict, bus: BusParameters,
+                    imu: ImuParameters | None = None, *, quantize: bool = True, noise: bool = True,
+                    seed: int = 0) -> tuple[BlockPorts, BlockPorts, dict[str, BlockPorts]]:
+    """The station's bus-rate sensors: (joint encoders, present current register, IMUs by mount name).
+
+    The same blocks as ``add_joint_encoder_leaves`` (fed from the plant state of ``handles``; ports ``position``,
+    ``velocity_estimated``), ``add_sampled_quantizer`` (``current``, an output port of the motor currents, in
+    4.5 mA units unless ``quantize`` is False; port ``y``) and ``add_imus`` (ports ``gyro``, ``accel``), all
+    published ``bus.measurement_delay_samples`` samples late. When the IMU rate equals the bus rate the three share
+    ONE symbolic system (same expressions, same sampling instants: identical results, four leaves fewer per plant
+    step); otherwise they are added separately.
+    """
+    from idse.units import CURRENT_A_PER_UNIT
+
+    plant = handles.plant
+    n = len(handles.joint_names)
+    nx = plant.num_positions() + plant.num_velocities()
+    d = bus.measurement_delay_samples
+    imu = imu or ImuParameters()
+    step = CURRENT_A_PER_UNIT if quantize else None
+    enc_outputs = ("position", "velocity_estimated")
+    if not (imu.rate_hz > 0 and 1.0 / imu.rate_hz == bus.period_s):
+        enc = add_joint_encoder_leaves(builder, n, bus.period_s, d, state_select=(nx, handles.joint_q),
+                                       quantize=quantize, outputs=enc_outputs)
+        builder.Connect(plant.get_state_output_port(), enc.input("joint_position"))
+        cur = add_sampled_quantizer(builder, "present_current", n, bus.period_s, d, step)
+        builder.Connect(current, cur.input("u"))
+        imus = add_imus(builder, handles, mounts, imu, noise=noise, seed=seed, delay_samples=d,
+                        outputs=("gyro", "accel"))
+        return enc, cur, imus
+    enc_spec, enc_build, enc_states, enc_initial = _joint_encoder_parts(
+        n, bus.period_s, d, ENCODER_COUNTS_PER_REV, (nx, handles.joint_q), quantize, enc_outputs)
+    cur_build, cur_states = _sampled_quantizer_parts(n, d, step)
+    imus, extra, system = _add_imus(builder, handles, mounts, imu, noise, seed, d, ("gyro", "accel"),
+                                    [([enc_spec], enc_build, enc_states), ([("u", n)], cur_build, cur_states)])
+    (enc_in, enc_out, enc_at), (cur_in, cur_out, cur_at) = extra
+    builder.Connect(plant.get_state_output_port(), enc_in["joint_position"])
+    builder.Connect(current, cur_in["u"])
+    enc, cur = BlockPorts(enc_in, enc_out), BlockPorts(cur_in, cur_out)
+    enc_ports = {int(port.get_index()) for port in enc_out.values()}
+    cur_ports = {int(port.get_index()) for port in cur_out.values()}
+
+    def initial(context, value: np.ndarray, output) -> bool:
+        """Start the encoder or current registers at ``value`` (by the output port it was given for)."""
+        if output in enc_ports:
+            at, slot = enc_at, enc_initial(value)
+        elif output in cur_ports:
+            at, slot = cur_at, np.tile(value, d + 1)
+        else:
+            return False
+        x = context.get_discrete_state_vector().CopyToVector()
+        x[at:at + slot.size] = slot
+        context.SetDiscreteState(x)
+        return True
+
+    register_state_initializer(system, initial, by_output=True)
+    return enc, cur, imus
 
 
 def add_joint_measurements(builder: DiagramBuilder, joint_state, current, n: int, bus: BusParameters | None = None,
@@ -393,10 +508,11 @@ def base_position_from_mark(mark_xy: np.ndarray, yaw: float, offset: np.ndarray)
 
 
 def add_camera_mark_leaves(builder: DiagramBuilder, offset: Sequence[float], params: CameraParameters | None = None,
-                           seed: int = 0, state_select=None) -> BlockPorts:
+                           seed: int = 0, state_select=None, outputs: Sequence[str] | None = None) -> BlockPorts:
     """Add the ``CameraMark`` leaves flat into ``builder`` (arguments as ``CameraMark``); returns its ports.
 
     ``state_select`` = (width, indices): the input takes a wider vector (the plant state) and reads the indices.
+    ``outputs``: build only these ports (default both).
     """
     params = params or CameraParameters()
     if not params.rate_hz > 0 or params.latency_s < 0:
@@ -419,7 +535,8 @@ def add_camera_mark_leaves(builder: DiagramBuilder, offset: Sequence[float], par
         frames = x[2:]  # shift register: [newest col, row, ..., published col, row]
         dynamics = list(gen_next) + [col, row] + [frames[i] for i in range(2 * lag)]
         c_out, r_out = frames[2 * lag], frames[2 * lag + 1]
-        return [("mark_position", [c_out * px, -r_out * px]), ("mark_pixel", [c_out + cu, r_out + cv])], dynamics
+        rows = [("mark_position", [c_out * px, -r_out * px]), ("mark_pixel", [c_out + cu, r_out + cv])]
+        return _keep(rows, outputs), dynamics
 
     spec = ("base_pose", 3) if state_select is None else ("base_pose", *state_select)
     return BlockPorts(*add_symbolic_block(builder, "camera_mark", [spec], build, 2 + 2 * (lag + 1),
@@ -484,7 +601,7 @@ def add_camera_measurement(builder: DiagramBuilder, handles, params: ArmParamete
     nx = plant.num_positions() + plant.num_velocities()
     if not ideal:
         ports = add_camera_mark_leaves(builder, base_mark_offset(params), camera, seed,
-                                       state_select=(nx, handles.base_q))
+                                       state_select=(nx, handles.base_q), outputs=("mark_position",))
         builder.Connect(plant.get_state_output_port(), ports.input("base_pose"))
         return ports["mark_position"]
     ox, oy = base_mark_offset(params)

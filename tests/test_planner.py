@@ -274,7 +274,7 @@ preview: {singular_threshold: 0.03}
     spec = loads_typed(text, TrajectorySpec)
     assert spec.path.waypoints == [[0.5, 0.1], [0.4, 0.3, 0.358]]
     assert spec.start_joints == {"joint1": 0.1, "joint3": 0.9}
-    assert spec.preview.singular_threshold == 0.03 and spec.preview.air_supply_s == 120.0
+    assert spec.preview.singular_threshold == 0.03 and spec.preview.air_supply_s == 0.0  # 0: from the parameters
     again = loads_typed(dump_typed(spec), TrajectorySpec)
     assert again == spec
     with pytest.raises(IdseError, match="path.lenght"):
