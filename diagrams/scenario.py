@@ -149,6 +149,9 @@ def validate_scenario(s: Scenario) -> None:
         raise IdseError(f"instrumentation.camera.latency_s: must be zero or positive, got {cam.latency_s}")
     if not s.instrumentation.imu.rate_hz > 0:
         raise IdseError(f"instrumentation.imu.rate_hz: must be positive, got {s.instrumentation.imu.rate_hz}")
+    if s.instrumentation.imu.delay_samples < 0:
+        raise IdseError(f"instrumentation.imu.delay_samples: must be zero or positive, got "
+                        f"{s.instrumentation.imu.delay_samples}")
 
 
 def _known_schemes() -> list[str]:

@@ -137,7 +137,8 @@ def add_measurements(builder: DiagramBuilder, ports: PortSet, scenario: Scenario
     bus = inst.bus
     plant = handles.plant
     n = len(handles.joint_names)
-    mounts = {"imu_base": "base", "imu_ee": "link6"}
+    # The end-effector IMU sits at the end-effector point of link 6, the base IMU at the base CoM.
+    mounts = {"imu_base": "base", "imu_ee": ("link6", handles.ee_frame.GetFixedPoseInBodyFrame())}
     if inst.enabled:
         enc, cur, imus = sensors.add_bus_sensors(builder, handles, current_port, mounts, bus, inst.imu,
                                                  quantize=inst.encoder_quantization, noise=inst.sensor_noise,
@@ -159,7 +160,10 @@ def add_measurements(builder: DiagramBuilder, ports: PortSet, scenario: Scenario
                                             noise=inst.sensor_noise, seed=scenario.seed)
     ports.export_output(camera, "base.mark_position")
     if not inst.enabled:
-        imus = {m: sensors.add_imu(builder, handles, body, inst.imu, name=m, ideal=True) for m, body in mounts.items()}
+        imus = {}
+        for m, spec in mounts.items():
+            body, X_BS = spec if isinstance(spec, tuple) else (spec, None)
+            imus[m] = sensors.add_imu(builder, handles, body, inst.imu, name=m, ideal=True, X_BS=X_BS)
     for mount, imu in imus.items():
         ports.export_output(imu["gyro"], f"{mount}.gyro")
         ports.export_output(imu["accel"], f"{mount}.accel")

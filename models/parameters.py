@@ -267,6 +267,9 @@ class ImuParameters:
     """g/sqrt(s) accelerometer bias random walk. ASSUMED 0 (not in the datasheet; small over a 2-minute run)."""
     rate_hz: float = 100.0
     """Output rate over XBee. ASSUMED: 100 Hz fits 57.6 kbaud transparent mode with the project's framing."""
+    delay_samples: int = 1
+    """IMU periods between a sample and its arrival at the PC over XBee. ASSUMED one period (radio latency and
+    the Arduino's buffering, a few ms, rounded up to the next sample)."""
 
 
 @dataclass

@@ -401,8 +401,9 @@ def add_bus_sensors(builder: DiagramBuilder, handles, current, mounts: dict, bus
 
     The same blocks as ``add_joint_encoder_leaves`` (fed from the plant state of ``handles``; ports ``position``,
     ``velocity_estimated``), ``add_sampled_quantizer`` (``current``, an output port of the motor currents, in
-    4.5 mA units unless ``quantize`` is False; port ``y``) and ``add_imus`` (ports ``gyro``, ``accel``), all
-    published ``bus.measurement_delay_samples`` samples late. When the IMU rate equals the bus rate the three share
+    4.5 mA units unless ``quantize`` is False; port ``y``), published ``bus.measurement_delay_samples`` samples
+    late, and ``add_imus`` (ports ``gyro``, ``accel``) published ``imu.delay_samples`` late (XBee, not the
+    bus). When the IMU rate equals the bus rate the three share
     ONE symbolic system (same expressions, same sampling instants: identical results, four leaves fewer per plant
     step); otherwise they are added separately.
     """
@@ -421,13 +422,13 @@ def add_bus_sensors(builder: DiagramBuilder, handles, current, mounts: dict, bus
         builder.Connect(plant.get_state_output_port(), enc.input("joint_position"))
         cur = add_sampled_quantizer(builder, "present_current", n, bus.period_s, d, step)
         builder.Connect(current, cur.input("u"))
-        imus = add_imus(builder, handles, mounts, imu, noise=noise, seed=seed, delay_samples=d,
+        imus = add_imus(builder, handles, mounts, imu, noise=noise, seed=seed, delay_samples=imu.delay_samples,
                         outputs=("gyro", "accel"))
         return enc, cur, imus
     enc_spec, enc_build, enc_states, enc_initial = _joint_encoder_parts(
         n, bus.period_s, d, ENCODER_COUNTS_PER_REV, (nx, handles.joint_q), quantize, enc_outputs)
     cur_build, cur_states = _sampled_quantizer_parts(n, d, step)
-    imus, extra, system = _add_imus(builder, handles, mounts, imu, noise, seed, d, ("gyro", "accel"),
+    imus, extra, system = _add_imus(builder, handles, mounts, imu, noise, seed, imu.delay_samples, ("gyro", "accel"),
                                     [([enc_spec], enc_build, enc_states), ([("u", n)], cur_build, cur_states)])
     (enc_in, enc_out, enc_at), (cur_in, cur_out, cur_at) = extra
     builder.Connect(plant.get_state_output_port(), enc_in["joint_position"])

@@ -232,3 +232,57 @@ def test_idse_tune_of_the_case_study_scenario_prints_the_gains_the_run_used(case
         for key in ("Kp", "Ki", "Kd"):
             assert tuned[joint][key] == pytest.approx(gains[key], rel=1e-12)
         assert tuned[joint]["firmware_registers"] == summary["firmware_registers"][joint]
+
+
+def test_end_effector_imu_measures_the_end_effector_point():
+    """Ideal accelerometer on link 6 against the second difference of the logged EE position, plus gravity."""
+    from pydrake.systems.framework import DiagramBuilder
+    from pydrake.systems.primitives import LogVectorOutput
+
+    from diagrams.closed_loop import PortSet, connect_flat
+    from diagrams.controller import add_controller
+    from diagrams.sim_station import add_sim_station
+
+    scenario = load_scenario(None, ["instrumentation.enabled=false", "duration_s=9.0", "controller.scheme=digital_pid",
+                                    "outputs.log_period_s=0.002", *SHORT])
+    params = load_parameters(scenario.config)
+    plan = plan_for(scenario, params)
+    gains, _ = gains_for(scenario, params, plan)
+    builder = DiagramBuilder()
+    cports = PortSet(builder, flat=True)
+    controller = add_controller(builder, cports, scenario, params, plan, gains, 1.0)
+    sports = PortSet(builder, flat=True)
+    station = add_sim_station(builder, sports, scenario, params, controller.command_mode,
+                              controller.firmware_registers)
+    connect_flat(builder, sports, cports)
+    accel_log = LogVectorOutput(sports.outputs["imu_ee.accel"], builder, 0.002)
+    diagram = builder.Build()
+    from pydrake.systems.analysis import Simulator
+
+    sim = Simulator(diagram)
+    plant = station.plant
+    pctx = plant.GetMyMutableContextFromRoot(sim.get_mutable_context())
+    plant.SetPositions(pctx, station.handles.positions(plan.base[0], plan.q[0]))
+    sim.AdvanceTo(scenario.end_time)
+    root = sim.get_context()
+    truth = station.truth_log.FindLog(root)
+    x = truth.data()
+    handles = station.handles
+    ctx = plant.CreateDefaultContext()
+    ee, yaw6 = [], []
+    for k in range(x.shape[1]):
+        plant.SetPositions(ctx, x[:plant.num_positions(), k])
+        ee.append(handles.ee_frame.CalcPoseInWorld(ctx).translation())
+        yaw6.append(plant.GetBodyByName("link6").EvalPoseInWorld(ctx).rotation().ToRollPitchYaw().yaw_angle())
+    ee, yaw6 = np.array(ee), np.array(yaw6)
+    h = 0.002
+    a_fd = (ee[2:] - 2 * ee[1:-1] + ee[:-2]) / h**2
+    acc = accel_log.FindLog(root).data().T[1:-1]
+    c, s = np.cos(yaw6[1:-1]), np.sin(yaw6[1:-1])
+    a_world_x = c * acc[:, 0] - s * acc[:, 1]
+    a_world_y = s * acc[:, 0] + c * acc[:, 1]
+    window = slice(1500, 3500)  # mid-trajectory, where the EE accelerates most
+    assert np.abs(a_fd[window, 0]).max() > 0.005
+    np.testing.assert_allclose(a_world_x[window], a_fd[window, 0], atol=2e-3)
+    np.testing.assert_allclose(a_world_y[window], a_fd[window, 1], atol=2e-3)
+    np.testing.assert_allclose(acc[window, 2], params.gravity, atol=2e-3)
