@@ -10,8 +10,10 @@ HELP = ("the paper's case study: joints 1 and 3 under the tuned PID along the se
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The command-line options of this subcommand."""
     add_common_arguments(p)
 
 
 def run(args: argparse.Namespace) -> int:
+    """Run the subcommand; returns the exit status."""
     return execute(None, args)

@@ -11,6 +11,7 @@ HELP = "report mass ratios, CoM offset and base/end-effector motion radii (paper
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The command-line options of this subcommand."""
     p.add_argument("--config", default="spatial6", help="named configuration (see 'idse model list')")
     p.add_argument("--params", help="YAML parameter file overriding the configuration's parameters")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
@@ -22,6 +23,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    """Run the subcommand; returns the exit status."""
     params = load_parameters(args.config, args.params)
     report = design_report(params, args.target_radius, args.ballast_link, args.ballast_position)
     if args.json:

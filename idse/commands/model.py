@@ -13,6 +13,7 @@ HELP = "list configurations or export a configuration's model as SDFormat"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The command-line options of this subcommand."""
     sub = p.add_subparsers(dest="model_command", required=True, metavar="ACTION")
     sub.add_parser("list", help="list the named configurations")
     e = sub.add_parser("export", help="write the model of a configuration as an .sdf file that Parser loads")
@@ -22,6 +23,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    """Run the subcommand; returns the exit status."""
     if args.model_command == "list":
         for name, (text, _) in CONFIGURATIONS.items():
             joints = ", ".join(active_joint_names(load_parameters(name)))

@@ -25,6 +25,7 @@ HELP = "plan a GJM joint trajectory (default: the paper's case study) and previe
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The command-line options of this subcommand."""
     p.add_argument("scenario", nargs="?", help="plan YAML (config, params_file, trajectory, search); "
                    "default: the case study (configuration case_study, joints 1 and 3)")
     p.add_argument("--out", help="output folder for plan.csv, preview.json and model.sdf (required unless --search)")

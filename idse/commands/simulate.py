@@ -19,6 +19,7 @@ def add_common_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The command-line options of this subcommand."""
     p.add_argument("scenario", help="scenario YAML file (see scenarios/)")
     add_common_arguments(p)
 
@@ -62,6 +63,7 @@ def format_summary(summary: dict, out: str, files) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    """Run the subcommand; returns the exit status."""
     return execute(args.scenario, args)
 
 

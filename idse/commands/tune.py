@@ -16,6 +16,7 @@ HELP = "design and tune the joint PID gains of a configuration (default: the cas
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The command-line options of this subcommand."""
     p.add_argument("scenario", nargs="?",
                    help="YAML tuning spec (TuningSpec fields), or a simulation scenario whose 'tuning' section is "
                         "used (with its configuration, parameter file and trajectory); default: the case study")
@@ -117,6 +118,7 @@ def format_result(data: dict) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    """Run the subcommand; returns the exit status."""
     from idse.tuning.api import tune_configuration
     from models.configurations import load_parameters
 
