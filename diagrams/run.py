@@ -1,11 +1,12 @@
 """One simulation run end to end: plan, tune, build station + controller, simulate, log, write outputs."""
 
+import dataclasses
 import json
 import math
 import shutil
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -40,7 +41,6 @@ class Run:
     controller: ControllerDiagram
     diagram: Diagram
     simulator: Simulator | None = None
-    extras: dict = field(default_factory=dict)
 
 
 def plan_for(scenario: Scenario, params: ArmParameters):
@@ -72,8 +72,6 @@ def gains_for(scenario: Scenario, params: ArmParameters, plan) -> tuple[dict, ob
                 raise IdseError(f"controller.gains.{name}: expected {len(joints)} values (one per active joint "
                                 f"{', '.join(joints)}), got {len(values)}")
         return {j: {"Kp": g.kp[i], "Ki": g.ki[i], "Kd": g.kd[i]} for i, j in enumerate(joints)}, None
-    import dataclasses
-
     from idse.tuning.api import tune_configuration
 
     step = max(1, len(plan.t) // 25)
@@ -130,7 +128,8 @@ def initialize(run: Run) -> Simulator:
     plan = run.plan
     q0 = handles.positions(plan.base[0], plan.q[0])
     plant.SetPositions(pctx, q0)
-    plant.SetVelocities(pctx, np.zeros(plant.num_velocities()))
+    # The plan's start velocities: zero from rest, the conserved momentum's otherwise.
+    plant.SetVelocities(pctx, handles.velocities(plan.base_v[0], plan.qd[0]))
     set_initial_measurements(run, root, plan.q[0])
     simulator.Initialize()
     run.simulator = simulator

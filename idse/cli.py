@@ -3,6 +3,7 @@
 import argparse
 import importlib
 import logging
+import os
 import sys
 
 from idse.errors import IdseError
@@ -48,6 +49,10 @@ def main(argv: list[str] | None = None) -> int:
     except IdseError as e:
         print(f"idse {args.command}: error: {e}", file=sys.stderr)
         return 2
+    except BrokenPipeError:
+        # The reader went away (e.g. `idse ... | head`): stop quietly, as Unix tools do.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
     except KeyboardInterrupt:
         print(f"idse {args.command}: interrupted", file=sys.stderr)
         return 130

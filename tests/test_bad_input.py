@@ -58,3 +58,13 @@ def test_failed_run_leaves_no_output_folder(tmp_path):
     out = tmp_path / "never"
     assert_one_line_error(run_idse("simulate", str(tmp_path / "missing.yaml"), "--out", str(out)), "missing.yaml")
     assert not out.exists()
+
+
+def test_closed_pipe_ends_quietly():
+    import subprocess
+
+    from tests.conftest import IDSE, REPO
+
+    proc = subprocess.run(f"'{IDSE}' design --json | head -c 1", shell=True, capture_output=True, text=True,
+                          cwd=REPO)
+    assert "Traceback" not in proc.stderr
