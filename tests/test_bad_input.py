@@ -61,10 +61,16 @@ def test_failed_run_leaves_no_output_folder(tmp_path):
 
 
 def test_closed_pipe_ends_quietly():
+    """A reader that has gone away (idse ... | head) gets no traceback on stderr."""
+    import os
     import subprocess
 
     from tests.conftest import IDSE, REPO
 
-    proc = subprocess.run(f"'{IDSE}' design --json | head -c 1", shell=True, capture_output=True, text=True,
+    read_end, write_end = os.pipe()
+    os.close(read_end)
+    proc = subprocess.run([str(IDSE), "design", "--json"], stdout=write_end, stderr=subprocess.PIPE, text=True,
                           cwd=REPO)
+    os.close(write_end)
     assert "Traceback" not in proc.stderr
+    assert proc.returncode == 141
