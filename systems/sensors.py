@@ -23,7 +23,7 @@ from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.sensors import Accelerometer, Gyroscope
 
 from idse.errors import IdseError
-from idse.units import ENCODER_CENTER_COUNT, ENCODER_COUNTS_PER_REV, STANDARD_GRAVITY
+from idse.units import ENCODER_CENTER_COUNT, ENCODER_COUNTS_PER_REV, STANDARD_GRAVITY, rad
 from models.parameters import ArmParameters, BusParameters, CameraParameters, ImuParameters, replace
 from systems.comm import (
     BlockPorts,
@@ -39,7 +39,7 @@ from systems.comm import (
 
 RAW_LIMIT = 32767.0
 """MPU-6000 16-bit two's-complement output; a sample at +-32767 (or -32768) is flagged saturated."""
-_RAD_PER_DEG = math.pi / 180.0
+_RAD_PER_DEG = rad(1.0)
 
 
 def _keep(rows: list, names: Sequence[str] | None) -> list:

@@ -32,6 +32,7 @@ from idse.units import (
     SPEED_RPM_PER_UNIT,
     VOLTAGE_V_PER_UNIT,
     gains_from_registers,
+    rpm_to_rad_s,
 )
 from models.parameters import ServoParameters, ServoRegisters
 from systems.comm import BlockPorts, add_symbolic_block, clip_expression, export_ports, round_expression
@@ -41,7 +42,7 @@ POSITION_MODE = "position"
 TORQUE_MODE = "torque"
 _TWO_PI = 2.0 * np.pi
 _COUNTS_PER_RAD = ENCODER_COUNTS_PER_REV / _TWO_PI
-_RAD_S_PER_SPEED_UNIT = SPEED_RPM_PER_UNIT * _TWO_PI / 60.0
+_RAD_S_PER_SPEED_UNIT = rpm_to_rad_s(SPEED_RPM_PER_UNIT)
 
 
 def _per_servo(value, n: int, name: str) -> list:
