@@ -26,11 +26,33 @@ class ControllerDiagram:
     """(n, 3) P, I, D registers the servos carry (position mode), or None."""
 
 
+BUILT_IN = ("digital_pid", "firmware_pid", "computed_torque")
+
+
+def user_scheme_settings(scenario: Scenario, n: int) -> dict:
+    """A user scheme's keyword arguments: ``controller.settings``, plus ``n`` (active joints) if it takes one."""
+    import inspect
+
+    from systems.controllers import CONTROLLER_SCHEMES
+
+    settings = dict(scenario.controller.settings)
+    factory = CONTROLLER_SCHEMES[scenario.controller.scheme]
+    try:
+        takes_n = "n" in inspect.signature(factory).parameters
+    except (TypeError, ValueError):
+        takes_n = False
+    if takes_n:
+        settings.setdefault("n", n)
+    return settings
+
+
 def scheme_settings(scenario: Scenario, params: ArmParameters, joint_names: list[str], gains: dict) -> dict:
     """Constructor settings of the chosen scheme from the scenario and the per-joint SI gains."""
     from systems.motor import servos_for_joints
 
     scheme = scenario.controller.scheme
+    if scheme not in BUILT_IN:
+        return user_scheme_settings(scenario, len(joint_names))
     if scheme == "computed_torque":
         return dict(params=params, kp=scenario.controller.computed_torque_kp,
                     kd=scenario.controller.computed_torque_kd, period=scenario.controller.period_s)

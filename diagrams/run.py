@@ -62,8 +62,8 @@ def gains_for(scenario: Scenario, params: ArmParameters, plan) -> tuple[dict, ob
     unknown = [j for j in scenario.tuning.joints if j not in joints]
     if unknown:
         raise IdseError(f"tuning.joints: {', '.join(unknown)} not among the active joints ({', '.join(joints)})")
-    if scenario.controller.scheme == "computed_torque":
-        return {}, None  # model-based: its outer-loop gains are controller.computed_torque_kp/kd
+    if scenario.controller.scheme not in ("digital_pid", "firmware_pid"):
+        return {}, None  # computed torque and user schemes bring their own gains
     g = scenario.controller.gains
     if g.kp or g.ki or g.kd:
         for name in ("kp", "ki", "kd"):

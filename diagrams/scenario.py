@@ -37,6 +37,11 @@ class ControllerSettings:
     """firmware_pid (the tuned PID loaded onto the servos, as in the paper) | digital_pid (PC-side PID at the
     servo rate, voltage mode) | computed_torque (model-based, torque mode) | a user-registered scheme."""
     gains: GainSettings = field(default_factory=GainSettings)
+    plugin: str = ""
+    """A Python file (relative to the scenario) or module imported before the run; it adds user schemes with
+    ``systems.controllers.register_controller(name, factory)``, then ``scheme: name`` selects one."""
+    settings: dict[str, float] = field(default_factory=dict)
+    """Keyword arguments of a user scheme's factory (built-in schemes take theirs from the fields here)."""
     period_s: float = 0.001
     """s; period of a PC-side digital controller (digital_pid, computed_torque)."""
     plan_source: str = "offline"
@@ -154,6 +159,27 @@ def validate_scenario(s: Scenario) -> None:
                         f"{s.instrumentation.imu.delay_samples}")
 
 
+def load_plugin(plugin: str) -> None:
+    """Import a user's controller plugin (a .py file or a module name); failures are one-line IdseErrors."""
+    import importlib
+    import importlib.util
+
+    try:
+        if plugin.endswith(".py"):
+            path = Path(plugin)
+            if not path.is_file():
+                raise IdseError(f"controller.plugin: no such file '{plugin}'")
+            spec = importlib.util.spec_from_file_location(f"idse_plugin_{path.stem}", path)
+            module = importlib.util.module_from_spec(spec)
+            spec.loader.exec_module(module)
+        else:
+            importlib.import_module(plugin)
+    except IdseError:
+        raise
+    except Exception as e:  # a user's code: report it in one line, whatever it raised
+        raise IdseError(f"controller.plugin: importing '{plugin}' failed: {type(e).__name__}: {e}") from None
+
+
 def _known_schemes() -> list[str]:
     from systems.controllers import CONTROLLER_SCHEMES
 
@@ -203,6 +229,11 @@ def load_scenario(path: str | Path | None = None, overrides: list[str] | None = 
     scenario = loads_typed(text, Scenario, defaults=Scenario(), source=source)
     if scenario.params_file and not Path(scenario.params_file).is_absolute():
         scenario.params_file = str((base_dir / scenario.params_file).resolve())
+    if scenario.controller.plugin:
+        plugin = scenario.controller.plugin
+        if plugin.endswith(".py") and not Path(plugin).is_absolute():
+            scenario.controller.plugin = str((base_dir / plugin).resolve())
+        load_plugin(scenario.controller.plugin)
     validate_scenario(scenario)
     return scenario
 

@@ -14,7 +14,10 @@ Select a scheme by name with ``make_controller(name, **settings)``; the names ar
 inputs and the output above with exactly those names (``ControllerPorts`` does it for a LeafSystem), set the
 class attribute ``command_mode`` to one of ``COMMAND_MODES``, then call
 ``register_controller("my_scheme", MyScheme)`` (or add it to ``CONTROLLER_SCHEMES``); its constructor's keyword
-arguments are the scheme's settings. ``tests/test_controllers.py`` shows the port check a new scheme should pass.
+arguments are the scheme's settings. From a scenario: put the class and the ``register_controller`` call in a
+Python file, then ``controller: {plugin: my_scheme.py, scheme: my_scheme, settings: {...}}``; a constructor
+argument ``n`` receives the number of active joints (``tests/test_closed_loop.py`` has a worked example).
+``tests/test_controllers.py`` shows the port check a new scheme should pass.
 
 Each scheme is one system for all joints, vectorized in numpy, and updates at its own period (a discrete state
 holds the command between samples, so the output has no direct feedthrough and closes loops without an

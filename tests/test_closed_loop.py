@@ -286,3 +286,56 @@ def test_end_effector_imu_measures_the_end_effector_point():
     np.testing.assert_allclose(a_world_x[window], a_fd[window, 0], atol=2e-3)
     np.testing.assert_allclose(a_world_y[window], a_fd[window, 1], atol=2e-3)
     np.testing.assert_allclose(acc[window, 2], params.gravity, atol=2e-3)
+
+
+USER_SCHEME = '''
+import numpy as np
+from pydrake.systems.framework import Diagram, DiagramBuilder
+from pydrake.systems.primitives import MatrixGain, Multiplexer
+
+from systems.controllers import INPUT_NAMES, OUTPUT_NAME, register_controller
+
+
+class PdVoltage(Diagram):
+    """A user's PD in voltage mode: V = kp (q_ref - q) - kd v, from Drake primitives."""
+
+    command_mode = "voltage"
+
+    def __init__(self, n, kp=50.0, kd=2.0):
+        super().__init__()
+        b = DiagramBuilder()
+        mux = b.AddSystem(Multiplexer([n] * 4))
+        for k, name in enumerate(INPUT_NAMES):
+            b.ExportInput(mux.get_input_port(k), name)
+        eye, zero = np.eye(n), np.zeros((n, n))
+        gain = b.AddSystem(MatrixGain(np.hstack([kp * eye, zero, -kp * eye, -kd * eye])))
+        b.Connect(mux.get_output_port(), gain.get_input_port())
+        b.ExportOutput(gain.get_output_port(), OUTPUT_NAME)
+        b.BuildInto(self)
+
+
+register_controller("my_pd", PdVoltage)
+'''
+
+
+def test_a_user_scheme_from_a_plugin_file_is_selected_by_name(tmp_path):
+    (tmp_path / "my_pd.py").write_text(USER_SCHEME)
+    scenario = tmp_path / "user.yaml"
+    scenario.write_text("name: user_pd\ncontroller: {plugin: my_pd.py, scheme: my_pd, settings: {kp: 60.0, kd: 3.0}}\n")
+    out = tmp_path / "out"
+    proc = run_idse("simulate", str(scenario), "--out", str(out), "--quiet", "--set", "duration_s=6.0",
+                    *[f"--set={s}" for s in SHORT])
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["scheme"] == "my_pd"
+    # The user's PD drives the arm: the base turns, and the joints stay near their references (a plain PD
+    # behind the 100 Hz bus lags by a few degrees).
+    assert summary["base_rotation_deg"] > 5.0
+    assert summary["joint_tracking_error_max_deg"] < 10.0
+
+
+def test_a_broken_plugin_is_a_one_line_error(tmp_path):
+    (tmp_path / "bad.py").write_text("raise ValueError('oops')\n")
+    scenario = tmp_path / "user.yaml"
+    scenario.write_text("controller: {plugin: bad.py, scheme: my_pd}\n")
+    assert_one_line_error(run_idse("simulate", str(scenario), "--out", str(tmp_path / "o")), "controller.plugin")
