@@ -25,9 +25,11 @@ from pydrake.systems.primitives import ConstantVectorSource, MatrixGain  # noqa:
 from models.configurations import named_configuration  # noqa: E402
 from models.parameters import BusParameters, ServoRegisters  # noqa: E402
 from models.plant import add_plant_to_builder  # noqa: E402
+from systems.camera import add_camera  # noqa: E402
 from systems.comm import add_sample_and_hold  # noqa: E402
+from systems.imu import add_imus  # noqa: E402
 from systems.motor import add_motorized_plant_to_builder, joint_state_selector  # noqa: E402
-from systems.sensors import add_camera, add_imus, add_joint_encoders  # noqa: E402
+from systems.sensors import add_joint_encoders  # noqa: E402
 from systems.servo import add_servos  # noqa: E402
 
 DURATION = 10.0

@@ -132,6 +132,8 @@ def add_measurements(builder: DiagramBuilder, ports: PortSet, scenario: Scenario
                      handles: ArmHandles, current_port) -> None:
     """Encoders, present speed and current through the bus; camera and IMUs; all exported by their port names."""
     from systems import sensors
+    from systems.camera import add_camera_measurement
+    from systems.imu import add_imu
 
     inst = scenario.instrumentation
     bus = inst.bus
@@ -156,14 +158,14 @@ def add_measurements(builder: DiagramBuilder, ports: PortSet, scenario: Scenario
         ports.export_output(split_q.get_output_port(), "arm.position_measured")
         ports.export_output(split_v.get_output_port(), "arm.velocity_estimated")
         ports.export_output(current_port, "arm.current_measured")
-    camera = sensors.add_camera_measurement(builder, handles, params, inst.camera, ideal=not inst.enabled,
+    camera = add_camera_measurement(builder, handles, params, inst.camera, ideal=not inst.enabled,
                                             noise=inst.sensor_noise, seed=scenario.seed)
     ports.export_output(camera, "base.mark_position")
     if not inst.enabled:
         imus = {}
         for m, spec in mounts.items():
             body, X_BS = spec if isinstance(spec, tuple) else (spec, None)
-            imus[m] = sensors.add_imu(builder, handles, body, inst.imu, name=m, ideal=True, X_BS=X_BS)
+            imus[m] = add_imu(builder, handles, body, inst.imu, name=m, ideal=True, X_BS=X_BS)
     for mount, imu in imus.items():
         ports.export_output(imu["gyro"], f"{mount}.gyro")
         ports.export_output(imu["accel"], f"{mount}.accel")

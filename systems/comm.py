@@ -387,3 +387,14 @@ def initialize_holds_at_ports(diagram: Diagram, root_context, inputs: list, outp
         value = np.atleast_1d(np.asarray(value, dtype=float))
         if _upstream(diagram, port.get_system(), port.get_index(), value, root_context) == 0:
             raise IdseError(f"initialize_holds: output '{port.get_name()}' comes from no hold or latch")
+
+
+def keep_outputs(rows: list, names: Sequence[str] | None) -> list:
+    """The (port name, expressions) rows named in ``names`` (all if None): a flat block built with only the ports
+    its caller connects has fewer leaves and cache entries in the loop (a single port needs no Demultiplexer)."""
+    if names is None:
+        return rows
+    unknown = set(names) - {name for name, _ in rows}
+    if unknown:
+        raise IdseError(f"outputs: unknown port(s) {sorted(unknown)} (known: {', '.join(n for n, _ in rows)})")
+    return [row for row in rows if row[0] in names]

@@ -12,16 +12,10 @@ from pydrake.trajectories import PiecewisePolynomial
 from idse.units import STANDARD_GRAVITY
 from models.configurations import named_configuration
 from models.parameters import ArmParameters, CameraParameters, ImuParameters, servo_catalog
+from systems.camera import CameraMark, add_camera, base_mark_offset, mark_world_position
+from systems.imu import Imu, add_imu
 from systems.motor import DcMotors
-from systems.sensors import (
-    CameraMark,
-    Imu,
-    JointEncoders,
-    add_camera,
-    add_imu,
-    base_mark_offset,
-    mark_world_position,
-)
+from systems.sensors import JointEncoders
 from tests.test_motor import one_joint_plant
 
 QUIET = ImuParameters(gyro_noise_density_dps=0.0, accel_noise_density_g=0.0, gyro_bias_walk_dps=0.0)
@@ -266,8 +260,8 @@ def test_ideal_imu_gives_the_exact_specific_force():
 
 
 def test_imus_sharing_a_digitizer_match_separate_imus_with_the_same_seeds():
+    from systems.imu import add_imus
     from systems.motor import add_motorized_plant_to_builder
-    from systems.sensors import add_imus
 
     def gyro_samples(shared: bool) -> np.ndarray:
         builder = DiagramBuilder()
