@@ -26,7 +26,9 @@ class ControllerDiagram:
     """(n, 3) P, I, D registers the servos carry (position mode), or None."""
 
 
-BUILT_IN = ("digital_pid", "firmware_pid", "computed_torque")
+PID_SCHEMES = ("digital_pid", "firmware_pid")
+"""Built-in schemes that run the tuned PID gains."""
+BUILT_IN = (*PID_SCHEMES, "computed_torque")
 
 
 def user_scheme_settings(scenario: Scenario, n: int) -> dict:

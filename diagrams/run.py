@@ -14,7 +14,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import Diagram, DiagramBuilder
 
 from diagrams.closed_loop import PortSet, connect_by_name, connect_flat
-from diagrams.controller import ControllerDiagram, add_controller, make_controller_diagram
+from diagrams.controller import PID_SCHEMES, ControllerDiagram, add_controller, make_controller_diagram
 from diagrams.scenario import Scenario, scenario_yaml
 from diagrams.sim_station import SimStation, add_sim_station, make_sim_station
 from idse.errors import IdseError
@@ -62,7 +62,7 @@ def gains_for(scenario: Scenario, params: ArmParameters, plan) -> tuple[dict, ob
     unknown = [j for j in scenario.tuning.joints if j not in joints]
     if unknown:
         raise IdseError(f"tuning.joints: {', '.join(unknown)} not among the active joints ({', '.join(joints)})")
-    if scenario.controller.scheme not in ("digital_pid", "firmware_pid"):
+    if scenario.controller.scheme not in PID_SCHEMES:
         return {}, None  # computed torque and user schemes bring their own gains
     g = scenario.controller.gains
     if g.kp or g.ki or g.kd:
@@ -72,16 +72,12 @@ def gains_for(scenario: Scenario, params: ArmParameters, plan) -> tuple[dict, ob
                 raise IdseError(f"controller.gains.{name}: expected {len(joints)} values (one per active joint "
                                 f"{', '.join(joints)}), got {len(values)}")
         return {j: {"Kp": g.kp[i], "Ki": g.ki[i], "Kd": g.kd[i]} for i, j in enumerate(joints)}, None
-    from idse.tuning.api import tune_configuration
+    from idse.tuning.api import require_criteria_met, samples_along, tune_configuration
 
-    step = max(1, len(plan.t) // 25)
-    samples = [list(map(float, row)) for row in plan.q[::step]]
-    spec = dataclasses.replace(scenario.tuning, configuration=scenario.config, joints=joints, samples=samples)
+    spec = dataclasses.replace(scenario.tuning, configuration=scenario.config, joints=joints,
+                               samples=samples_along(plan.q))
     result = tune_configuration(spec, params, verify=False)
-    unmet = result.unmet_linear()
-    if unmet:
-        raise IdseError(f"tuning.criteria: cannot be met by any PID on the linear model: {'; '.join(unmet)} "
-                        "(relax them, or give controller.gains)")
+    require_criteria_met(result, "relax them, or give controller.gains", field="tuning.criteria")
     return result.gains(), result
 
 

@@ -4,6 +4,7 @@ The paper's case study (section 5) is the default. ``--set key=value`` overrides
 No ``from __future__ import annotations`` here: pydrake reads the real field types.
 """
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -16,7 +17,6 @@ from idse.tuning.criteria import TuningSpec
 from idse.yamlio import dump_typed, loads_typed, parse_yaml_text
 from models.parameters import BusParameters, CameraParameters, ImuParameters
 
-SCHEMES = ("firmware_pid", "digital_pid", "computed_torque")
 PLAN_SOURCES = ("offline", "gjm_online")
 
 
@@ -212,6 +212,16 @@ def apply_overrides(text: str, overrides: list[str], source: str) -> str:
             raise IdseError(f"--set: empty key in '{item}'")
         _set_path(data, key.strip(), parse_yaml_text(raw, f"--set {key}"))
     return yaml.safe_dump(data)
+
+
+def is_simulation_scenario(data, other_schema: type) -> bool:
+    """Whether parsed YAML ``data`` reads as a simulation Scenario rather than as ``other_schema`` (a command's own
+    file format): every key is a Scenario field and at least one is not a field of ``other_schema``."""
+    if not isinstance(data, dict) or not data:
+        return False
+    keys = set(data)
+    return keys <= {f.name for f in dataclasses.fields(Scenario)} and not keys <= {
+        f.name for f in dataclasses.fields(other_schema)}
 
 
 def load_scenario(path: str | Path | None = None, overrides: list[str] | None = None) -> Scenario:

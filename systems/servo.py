@@ -53,9 +53,17 @@ def _per_servo(value, n: int, name: str) -> list:
     return [value] * n
 
 
+_MAX_COUNT = ENCODER_COUNTS_PER_REV - 1
+
+
+def counts_expression(counts):
+    """Symbolic position register from a (fractional) count value: rounded, clipped to 0..4095."""
+    return clip_expression(round_expression(counts), 0, _MAX_COUNT)
+
+
 def quantize_position(angle: np.ndarray) -> np.ndarray:
     """Joint angle (rad) to the present position register: rounded to whole counts, clipped to 0..4095."""
-    return np.clip(np.rint(ENCODER_CENTER_COUNT + np.asarray(angle) * _COUNTS_PER_RAD), 0, ENCODER_COUNTS_PER_REV - 1)
+    return np.clip(np.rint(ENCODER_CENTER_COUNT + np.asarray(angle) * _COUNTS_PER_RAD), 0, _MAX_COUNT)
 
 
 def signed_magnitude_register(value: np.ndarray, unit: float) -> np.ndarray:
@@ -125,10 +133,9 @@ class _FirmwareSpec:
                 continue
             kp, ki, kd = gains_from_registers(reg.p_gain, reg.i_gain, reg.d_gain)
             lim = float(reg.torque_limit)
-            counts = clip_expression(round_expression(ENCODER_CENTER_COUNT + q[k] * _COUNTS_PER_RAD), 0, 4095)
+            counts = counts_expression(ENCODER_CENTER_COUNT + q[k] * _COUNTS_PER_RAD)
             g = u["goal_position"][k]
-            goal = clip_expression(round_expression(
-                g if self.goal_units == "counts" else ENCODER_CENTER_COUNT + g * _COUNTS_PER_RAD), 0, 4095)
+            goal = counts_expression(g if self.goal_units == "counts" else ENCODER_CENTER_COUNT + g * _COUNTS_PER_RAD)
             e = goal - counts
             integ = clip_expression(x[k] + e * dt, -lim / ki, lim / ki) if ki > 0 else 0.0 * x[k]
             pwm = clip_expression(kp * e + ki * integ + (kd / dt) * (e - x[n + k]), -lim, lim)
@@ -174,10 +181,9 @@ def _register_rows(servos, q, w, v) -> dict[str, list]:
         "present_position_raw", "present_speed_raw", "present_load_raw", "present_current_raw",
         "present_voltage_raw", "present_position", "present_speed", "present_current")}
     for k, s in enumerate(servos):
-        counts = clip_expression(round_expression(ENCODER_CENTER_COUNT + q[k] * _COUNTS_PER_RAD), 0, 4095)
+        counts = counts_expression(ENCODER_CENTER_COUNT + q[k] * _COUNTS_PER_RAD)
         speed_units = smin(round_expression(abs(w[k]) / _RAD_S_PER_SPEED_UNIT), SIGNED_MAGNITUDE_MAX)
-        i = clip_expression((v[k] - s.back_emf_constant * s.gear_ratio * w[k]) / s.resistance,
-                            -s.stall_current, s.stall_current)
+        _, i, _ = motor_expressions(s, v[k], w[k], s.stall_current, s.supply_voltage)
         i_units = clip_expression(round_expression(i / CURRENT_A_PER_UNIT), -2048.0, 2047.0)
         rows["present_position_raw"].append(counts)
         rows["present_speed_raw"].append(speed_units + if_then_else(w[k] < 0, 1024.0, 0.0))

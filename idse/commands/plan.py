@@ -5,7 +5,6 @@ Writes DIR/plan.csv, DIR/preview.json and DIR/model.sdf atomically (all or none)
 """
 
 import argparse
-import dataclasses
 import json
 import math
 from pathlib import Path
@@ -48,14 +47,13 @@ def load_scenario(path: str | None) -> PlanScenario:
     except OSError as e:
         raise IdseError(f"{path}: cannot read ({e.strerror})") from None
     data = parse_yaml_text(text, str(path)) or {}
-    if isinstance(data, dict) and not set(data) <= {f.name for f in dataclasses.fields(PlanScenario)}:
-        from diagrams.scenario import Scenario
-        from diagrams.scenario import load_scenario as load_simulation_scenario
+    from diagrams.scenario import is_simulation_scenario
+    from diagrams.scenario import load_scenario as load_simulation_scenario
 
-        if set(data) <= {f.name for f in dataclasses.fields(Scenario)}:
-            sim = load_simulation_scenario(path)
-            return PlanScenario(config=sim.config, params_file=sim.params_file, trajectory=sim.trajectory,
-                                search=default_case_study_search() if sim.config == "case_study" else SearchSpec())
+    if is_simulation_scenario(data, PlanScenario):
+        sim = load_simulation_scenario(path)
+        return PlanScenario(config=sim.config, params_file=sim.params_file, trajectory=sim.trajectory,
+                            search=default_case_study_search() if sim.config == "case_study" else SearchSpec())
     scenario = loads_typed(text, PlanScenario, source=str(path))
     if "trajectory" not in data:
         scenario.trajectory = default_case_study_trajectory()

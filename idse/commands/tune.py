@@ -54,13 +54,9 @@ def load_spec(path: str | None) -> tuple[TuningSpec, object | None]:
     except OSError as e:
         raise IdseError(f"{path}: cannot read ({e.strerror})") from None
     data = parse_yaml_text(text, str(path))
-    from diagrams.scenario import Scenario
+    from diagrams.scenario import is_simulation_scenario, load_scenario
 
-    scenario_keys = {f.name for f in dataclasses.fields(Scenario)}
-    spec_keys = {f.name for f in dataclasses.fields(TuningSpec)}
-    if isinstance(data, dict) and data and set(data) <= scenario_keys and not set(data) <= spec_keys:
-        from diagrams.scenario import load_scenario
-
+    if is_simulation_scenario(data, TuningSpec):
         scenario = load_scenario(path)
         spec = dataclasses.replace(scenario.tuning, configuration=scenario.config)
         return spec, scenario
@@ -70,11 +66,10 @@ def load_spec(path: str | None) -> tuple[TuningSpec, object | None]:
 def plan_samples(params, scenario) -> list[list[float]]:
     """Active-joint samples (about 25) along the scenario's planned trajectory, or the case-study line's."""
     from idse.planning import default_case_study_trajectory, plan_trajectory
+    from idse.tuning.api import samples_along
 
     trajectory = scenario.trajectory if scenario is not None else default_case_study_trajectory()
-    plan = plan_trajectory(trajectory, params)
-    step = max(1, len(plan.t) // 25)
-    return [[float(x) for x in row] for row in plan.q[::step]]
+    return samples_along(plan_trajectory(trajectory, params).q)
 
 
 def _finite(obj):
@@ -119,7 +114,7 @@ def format_result(data: dict) -> str:
 
 def run(args: argparse.Namespace) -> int:
     """Run the subcommand; returns the exit status."""
-    from idse.tuning.api import tune_configuration
+    from idse.tuning.api import require_criteria_met, tune_configuration
     from models.configurations import load_parameters
 
     spec, scenario = load_spec(args.scenario)
@@ -132,10 +127,8 @@ def run(args: argparse.Namespace) -> int:
     if not spec.samples and (args.along_plan or scenario is not None):
         spec.samples = plan_samples(params, scenario)
     result = tune_configuration(spec, params, verify=not args.no_verify)
-    unmet = result.unmet_linear()
-    if unmet and not args.best_effort:
-        raise IdseError(f"criteria: cannot be met by any PID on the linear model: {'; '.join(unmet)} "
-                        "(relax them, or --best-effort to see the closest gains)")
+    if not args.best_effort:
+        require_criteria_met(result, "relax them, or --best-effort to see the closest gains")
     raw = result.as_dict()
     data = _finite(raw)
     text = json.dumps(data, indent=2)

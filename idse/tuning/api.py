@@ -190,3 +190,17 @@ def tune_configuration(spec: TuningSpec | None = None, params: ArmParameters | N
                                    [float(g) for g in realized[0]], [float(e) for e in err[0]],
                                    nonlinear, met, firmware, firmware_met, spec.controller_period_s, traces))
     return TuningResult(spec.configuration, spec, results)
+
+
+def samples_along(q: np.ndarray, count: int = 25) -> list[list[float]]:
+    """About ``count`` active-joint configurations evenly spaced along a planned joint trajectory (rows of q),
+    the samples over which the PD design takes its worst-case effective inertia."""
+    step = max(1, len(q) // count)
+    return [[float(x) for x in row] for row in q[::step]]
+
+
+def require_criteria_met(result: TuningResult, remedy: str, field: str = "criteria") -> None:
+    """Raise a one-line IdseError naming every design criterion the tuned gains miss on the linear model."""
+    unmet = result.unmet_linear()
+    if unmet:
+        raise IdseError(f"{field}: cannot be met by any PID on the linear model: {'; '.join(unmet)} ({remedy})")
