@@ -9,8 +9,8 @@ import time
 
 import numpy as np
 
-from idse.planning import Planner, default_case_study_trajectory, plan_trajectory
 from models.configurations import named_configuration
+from planning import Planner, default_case_study_trajectory, plan_trajectory
 from systems.gjm import Gjm
 
 

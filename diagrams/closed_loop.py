@@ -2,7 +2,7 @@
 
 from pydrake.systems.framework import Diagram, DiagramBuilder
 
-from idse.errors import IdseError
+from models.errors import IdseError
 
 
 def output_port_names(system) -> set[str]:

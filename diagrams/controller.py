@@ -88,7 +88,7 @@ def add_controller(builder: DiagramBuilder, ports: PortSet, scenario: Scenario, 
     joint_names = list(plan.joint_names)
     n = len(joint_names)
     if scenario.controller.plan_source == "gjm_online":
-        from systems.gjm_planner import GjmPlanner
+        from planning.gjm_planner import GjmPlanner
 
         source = builder.AddNamedSystem("gjm_planner", GjmPlanner(params, scenario.trajectory,
                                                                   period=scenario.controller.planner_period_s))

@@ -11,11 +11,11 @@ from pathlib import Path
 
 import yaml
 
-from idse.errors import IdseError
-from idse.planning.spec import PathSpec, TrajectorySpec
-from idse.tuning.criteria import TuningSpec
-from idse.yamlio import dump_typed, loads_typed, parse_yaml_text
+from models.errors import IdseError
 from models.parameters import BusParameters, CameraParameters, ImuParameters
+from models.yamlio import dump_typed, loads_typed, parse_yaml_text
+from planning.spec import PathSpec, TrajectorySpec
+from tuning.criteria import TuningSpec
 
 PLAN_SOURCES = ("offline", "gjm_online")
 
@@ -111,8 +111,8 @@ class Scenario:
 
 
 def case_study_trajectory() -> TrajectorySpec:
-    """The paper's section 5 line, the top of the stated search ``idse.planning.default_case_study_search``."""
-    from idse.planning import default_case_study_trajectory
+    """The paper's section 5 line, the top of the stated search ``planning.default_case_study_search``."""
+    from planning import default_case_study_trajectory
 
     return default_case_study_trajectory()
 

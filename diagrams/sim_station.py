@@ -19,7 +19,7 @@ from pydrake.systems.primitives import LogVectorOutput, MatrixGain, Multiplexer,
 from diagrams.closed_loop import PortSet
 from diagrams.ports import STATION_INPUTS, STATION_OUTPUTS
 from diagrams.scenario import Scenario
-from idse.errors import IdseError
+from models.errors import IdseError
 from models.parameters import ArmParameters, ServoRegisters
 from models.plant import ArmHandles
 from systems.comm import add_sample_and_hold
@@ -119,7 +119,7 @@ def add_sim_station(builder: DiagramBuilder, ports: PortSet, scenario: Scenario,
 
     visualizer = None
     if meshcat is not None:
-        from idse.report.replay import add_meshcat_visualizer
+        from diagrams.visualization import add_meshcat_visualizer
 
         visualizer = add_meshcat_visualizer(builder, scene_graph, meshcat)
     if set(ports.outputs) != set(STATION_OUTPUTS) or set(ports.inputs) != set(STATION_INPUTS):

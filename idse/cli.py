@@ -6,9 +6,13 @@ import logging
 import os
 import sys
 
-from idse.errors import IdseError
+from models.errors import IdseError
 
-COMMAND_MODULES = ("model", "design", "plan", "tune", "simulate", "case_study")
+COMMAND_MODULES = (
+    "model", "design", "plan", "tune", "simulate", "case_study", "hardware", "emulate", "vision", "compare", "stats",
+    "campaign",
+)
+"""Subcommand modules in `idse.commands`, in --help order; a module that does not exist is skipped."""
 
 
 class OneLineParser(argparse.ArgumentParser):

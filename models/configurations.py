@@ -6,9 +6,17 @@ import dataclasses
 import math
 from pathlib import Path
 
-from idse.errors import IdseError
-from idse.yamlio import load_typed
-from models.parameters import JOINT_NAMES, LINK_NAMES, ArmParameters, LockedJoint, servo_catalog
+from models.errors import IdseError
+from models.parameters import (
+    JOINT_NAMES,
+    LINK_NAMES,
+    LOCKED_SERVO_BEHAVIOURS,
+    ArmParameters,
+    LockedJoint,
+    servo_catalog,
+    servo_ids,
+)
+from models.yamlio import load_typed
 
 CONFIGURATIONS: dict[str, tuple[str, tuple[str, ...]]] = {
     "spatial6": ("all six joints active: spatial end-effector motion and concurrent base-arm control", ()),
@@ -93,8 +101,18 @@ def validate_parameters(params: ArmParameters) -> None:
         if joint.servo not in catalog:
             raise IdseError(f"joints[{i}].servo: unknown servo '{joint.servo}' (known: {', '.join(catalog)})")
         non_negative(f"joints[{i}].viscous_friction", joint.viscous_friction)
+        if not (joint.servo_id == 0 or 1 <= joint.servo_id <= 253):
+            raise IdseError(f"joints[{i}].servo_id: must be a bus ID in 1..253 (0: joint i on ID i), got "
+                            f"{joint.servo_id}")
+        if joint.when_locked not in LOCKED_SERVO_BEHAVIOURS:
+            raise IdseError(f"joints[{i}].when_locked: must be one of {', '.join(LOCKED_SERVO_BEHAVIOURS)}, got "
+                            f"'{joint.when_locked}'")
     if len(params.joints) != 6:
         raise IdseError(f"joints: the arm has 6 joints, got {len(params.joints)}")
+    ids = servo_ids(params)
+    if len(set(ids.values())) != len(ids):
+        dup = sorted({i for i in ids.values() if list(ids.values()).count(i) > 1})
+        raise IdseError(f"joints: servo_id {dup[0]} is given to more than one joint ({ids})")
     for i, ballast in enumerate(params.ballast):
         if ballast.link not in LINK_NAMES:
             raise IdseError(f"ballast[{i}].link: unknown link '{ballast.link}' (known: {', '.join(LINK_NAMES)})")

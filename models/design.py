@@ -10,8 +10,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from idse.errors import IdseError
 from models.configurations import validate_parameters
+from models.errors import IdseError
 from models.parameters import LINK_NAMES, ArmParameters, Ballast
 from models.plant import make_plant
 

@@ -10,7 +10,7 @@ import dataclasses
 import math
 from dataclasses import dataclass, field
 
-from idse.units import rpm_to_rad_s
+from models.units import rpm_to_rad_s
 
 JOINT_NAMES: tuple[str, ...] = ("joint1", "joint2", "joint3", "joint4", "joint5", "joint6")
 LINK_NAMES: tuple[str, ...] = ("link1", "link2", "link3", "link4", "link5", "link6")
@@ -44,6 +44,12 @@ class JointParameters:
     """Key into ``ServoCatalog``; ASSUMED per joint (the paper only says MX-T series)."""
     viscous_friction: float = 0.0
     """N m s/rad at the joint, on top of the motor's back-EMF damping. ASSUMED 0 (not measured)."""
+    servo_id: int = 0
+    """Dynamixel bus ID of the joint's servo, 1..253; 0 means the default, joint i on ID i (``servo_ids``)."""
+    when_locked: str = "hold"
+    """What the joint's servo does on the real arm while the joint is locked: ``hold`` (torque on, position mode,
+    holding the locked angle) or ``unpowered`` (mechanically pinned, torque left off). ASSUMED ``hold``: the
+    paper locks joints in software for the case study (section 5)."""
 
 
 @dataclass
@@ -223,6 +229,15 @@ class ServoRegisters:
     firmware_period_s: float = 0.001
     """s between firmware PID updates. ASSUMED 1 kHz: ROBOTIS does not publish the MX control-loop rate; 1 kHz is
     the order of a Cortex-M3 servo loop and equals the plant step."""
+
+
+LOCKED_SERVO_BEHAVIOURS: tuple[str, ...] = ("hold", "unpowered")
+"""What a locked joint's servo does on the real arm (``JointParameters.when_locked``)."""
+
+
+def servo_ids(params: "ArmParameters") -> dict[str, int]:
+    """Bus ID of every joint's servo, active and locked, by joint name (joint i on ID i unless set)."""
+    return {name: (joint.servo_id or i + 1) for i, (name, joint) in enumerate(zip(JOINT_NAMES, params.joints))}
 
 
 def servo_catalog() -> dict[str, ServoParameters]:

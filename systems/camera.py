@@ -12,7 +12,7 @@ import numpy as np
 from pydrake.symbolic import cos, sin
 from pydrake.systems.framework import Diagram, DiagramBuilder
 
-from idse.errors import IdseError
+from models.errors import IdseError
 from models.parameters import ArmParameters, CameraParameters, replace
 from systems.comm import (
     BlockPorts,

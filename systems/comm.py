@@ -28,7 +28,7 @@ from pydrake.systems.primitives import (
     ZeroOrderHold,
 )
 
-from idse.errors import IdseError
+from models.errors import IdseError
 
 
 def clip_expression(expr, lo: float, hi: float):

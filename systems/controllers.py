@@ -35,8 +35,8 @@ from pydrake.symbolic import min as smin
 from pydrake.systems.framework import BasicVector, Diagram, DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import Multiplexer, PassThrough, SymbolicVectorSystem
 
-from idse.errors import IdseError
-from idse.units import firmware_gain_to_si, gains_from_registers, registers_from_gains, si_gain_to_firmware
+from models.errors import IdseError
+from models.units import firmware_gain_to_si, gains_from_registers, registers_from_gains, si_gain_to_firmware
 
 COMMAND_MODES = ("voltage", "position", "current")
 INPUT_NAMES = ("q_ref", "qd_ref", "arm.position_measured", "arm.velocity_estimated")
@@ -167,7 +167,7 @@ def firmware_registers_from_si(kp, ki, kd, supply_voltage=12.0) -> tuple[np.ndar
     """MX P/I/D registers (rounded, clipped to 0..254) of SI gains, the SI gains they realize, and the error.
 
     SI gains (V/rad, V/(rad s), V s/rad) convert to firmware units (PWM per encoder count, ...) with
-    ``idse.units.si_gain_to_firmware``, then to registers with ``idse.units.registers_from_gains``.
+    ``models.units.si_gain_to_firmware``, then to registers with ``models.units.registers_from_gains``.
     Returns (registers (n, 3) int, realized SI gains (n, 3), relative error (n, 3); inf where a gain is 0 but
     its register is not).
     """

@@ -16,9 +16,9 @@ from pydrake.symbolic import if_then_else
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.sensors import Accelerometer, Gyroscope
 
-from idse.errors import IdseError
-from idse.units import STANDARD_GRAVITY, rad
+from models.errors import IdseError
 from models.parameters import ImuParameters, replace
+from models.units import STANDARD_GRAVITY, rad
 from systems.comm import (
     BlockPorts,
     add_merged_symbolic_block,

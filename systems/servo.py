@@ -2,7 +2,7 @@
 
 This is how "PID gains loaded onto the servos" is simulated: the firmware reads its 12-bit encoder, runs
 PWM = Kp e + Ki sum(e dt) + Kd de/dt on the error e in encoder counts (Kp = P/8, Ki = I*1000/2048,
-Kd = D*4/1000, ``idse.units.gains_from_registers``), clamps the PWM at the torque limit register (of 1023 =
+Kd = D*4/1000, ``models.units.gains_from_registers``), clamps the PWM at the torque limit register (of 1023 =
 full supply) and drives the motor with V = PWM/1023 * supply. In torque (current) mode (MX-64/106 only) the PID
 is bypassed and an ideal inner current loop sets V = R i_goal + Ke N w within the supply.
 
@@ -22,8 +22,9 @@ from pydrake.symbolic import min as smin
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import MatrixGain
 
-from idse.errors import IdseError
-from idse.units import (
+from models.errors import IdseError
+from models.parameters import ServoParameters, ServoRegisters
+from models.units import (
     CURRENT_A_PER_UNIT,
     ENCODER_CENTER_COUNT,
     ENCODER_COUNTS_PER_REV,
@@ -34,7 +35,6 @@ from idse.units import (
     gains_from_registers,
     rpm_to_rad_s,
 )
-from models.parameters import ServoParameters, ServoRegisters
 from systems.comm import BlockPorts, add_symbolic_block, clip_expression, export_ports, round_expression
 from systems.motor import _connect_torque, motor_expressions
 

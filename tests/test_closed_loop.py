@@ -54,7 +54,7 @@ def test_flat_and_nested_closed_loops_give_the_same_motion():
     for flat in (True, False):
         run = build_run(scenario, flat=flat)
         initialize(run)
-        simulate(run, progress=False)
+        simulate(run)
         finals.append(run_log(run).columns["base_yaw"])
     np.testing.assert_allclose(finals[0], finals[1], atol=1e-12)
 

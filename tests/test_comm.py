@@ -7,7 +7,7 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, TrajectorySource
 from pydrake.trajectories import PiecewisePolynomial
 
-from idse.errors import IdseError
+from models.errors import IdseError
 from systems.comm import (
     RateLatency,
     SampleAndHold,

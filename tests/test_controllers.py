@@ -7,10 +7,10 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput, MatrixGain, Multiplexer, Sine
 
-from idse.errors import IdseError
-from idse.units import firmware_gain_to_si, gains_from_registers, registers_from_gains, si_gain_to_firmware
 from models.configurations import active_joint_names, named_configuration
+from models.errors import IdseError
 from models.plant import add_arm, arm_handles
+from models.units import firmware_gain_to_si, gains_from_registers, registers_from_gains, si_gain_to_firmware
 from systems.controllers import (
     COMMAND_MODES,
     CONTROLLER_SCHEMES,

@@ -4,8 +4,8 @@ import os
 
 import pytest
 
-from idse.errors import IdseError
-from idse.fileio import atomic_write_text, prepare_output_dir, staged_output
+from models.errors import IdseError
+from models.fileio import atomic_write_text, prepare_output_dir, staged_output
 
 
 def test_atomic_write_leaves_no_temporary_file_and_readable_permissions(tmp_path):

@@ -5,9 +5,12 @@ import math
 import numpy as np
 import pytest
 
-from idse.errors import IdseError
-from idse.tuning.criteria import TuningSpec
-from idse.tuning.pd_design import (
+from models.configurations import named_configuration
+from models.errors import IdseError
+from models.parameters import servo_catalog
+from models.plant import make_plant
+from tuning.criteria import TuningSpec
+from tuning.pd_design import (
     JointModel,
     damping_ratio,
     derivative_gain,
@@ -15,9 +18,6 @@ from idse.tuning.pd_design import (
     joint_models,
     natural_frequency,
 )
-from models.configurations import named_configuration
-from models.parameters import servo_catalog
-from models.plant import make_plant
 
 
 def _model(K=1.0, I_eff=4.0, b_eff=2.0, R=2.0, stall=5.0) -> JointModel:

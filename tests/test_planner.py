@@ -10,8 +10,10 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput, TrajectorySource
 
-from idse.errors import IdseError
-from idse.planning import (
+from models.configurations import named_configuration
+from models.errors import IdseError
+from models.yamlio import dump_typed, loads_typed
+from planning import (
     BaseReferenceSpec,
     PathSpec,
     Planner,
@@ -23,11 +25,9 @@ from idse.planning import (
     plan_trajectory,
     search_lines,
 )
-from idse.planning.references import path_reference, timing_law
-from idse.planning.replay import replay_free_floating
-from idse.yamlio import dump_typed, loads_typed
-from models.configurations import named_configuration
-from systems.gjm_planner import GjmPlanner
+from planning.gjm_planner import GjmPlanner
+from planning.references import path_reference, timing_law
+from planning.replay import replay_free_floating
 
 
 @pytest.fixture(scope="module")

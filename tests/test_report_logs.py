@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 import scipy.io
 
-from idse.errors import IdseError
 from idse.report.logs import RunLog, read_csv, read_mat, summary_metrics, write_csv, write_mat
+from models.errors import IdseError
 
 
 def _log() -> RunLog:

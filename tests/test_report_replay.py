@@ -9,7 +9,6 @@ import pytest
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
-from idse.errors import IdseError
 from idse.report.replay import (
     add_meshcat_visualizer,
     make_local_meshcat,
@@ -19,6 +18,7 @@ from idse.report.replay import (
     write_replay_html,
 )
 from models.configurations import named_configuration
+from models.errors import IdseError
 from models.plant import add_plant_to_builder
 
 

@@ -7,9 +7,9 @@ import pytest
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, Gain
 
-from idse.errors import IdseError
 from idse.report.diagram_svg import write_diagram_svg
 from models.configurations import named_configuration
+from models.errors import IdseError
 from models.plant import add_plant_to_builder
 
 

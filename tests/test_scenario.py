@@ -3,7 +3,7 @@
 import pytest
 
 from diagrams.scenario import Scenario, load_scenario, scenario_yaml
-from idse.errors import IdseError
+from models.errors import IdseError
 from tests.conftest import REPO
 
 EXAMPLES = sorted((REPO / "scenarios").glob("*.yaml"))

@@ -9,9 +9,9 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import AffineSystem, ConstantVectorSource, TrajectorySource
 from pydrake.trajectories import PiecewisePolynomial
 
-from idse.units import STANDARD_GRAVITY
 from models.configurations import named_configuration
 from models.parameters import ArmParameters, CameraParameters, ImuParameters, servo_catalog
+from models.units import STANDARD_GRAVITY
 from systems.camera import CameraMark, add_camera, base_mark_offset, mark_world_position
 from systems.imu import Imu, add_imu
 from systems.motor import DcMotors

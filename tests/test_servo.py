@@ -8,10 +8,10 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
 
-from idse.errors import IdseError
-from idse.units import firmware_gain_to_si, gains_from_registers
 from models.configurations import named_configuration
+from models.errors import IdseError
 from models.parameters import ServoRegisters, servo_catalog
+from models.units import firmware_gain_to_si, gains_from_registers
 from systems.motor import add_motorized_plant_to_builder, motor_gain_constant
 from systems.servo import ServoFirmware, ServoRegisterReader, Servos, add_servos
 from tests.test_motor import one_joint_plant

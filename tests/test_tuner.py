@@ -4,11 +4,11 @@ import control
 import numpy as np
 import pytest
 
-from idse.errors import IdseError
-from idse.tuning import TuningCriteria, TuningSpec, tune_configuration, validate_criteria, validate_spec
-from idse.tuning.pd_design import design_pd, joint_models
-from idse.tuning.tuner import analyze_linear, linear_step, loop_transfer, phase_margin, tune_pid
 from models.configurations import named_configuration
+from models.errors import IdseError
+from tuning import TuningCriteria, TuningSpec, tune_configuration, validate_criteria, validate_spec
+from tuning.pd_design import design_pd, joint_models
+from tuning.tuner import analyze_linear, linear_step, loop_transfer, phase_margin, tune_pid
 
 
 @pytest.fixture(scope="module")
@@ -90,7 +90,7 @@ def _mismatch(j) -> float:
 def test_free_base_inertia_model_predicts_the_nonlinear_loop_better(result):
     # On the air table the base yields: the reduced (free-base) inertia is the physical one, so its linear model
     # tracks the Drake simulation of the same gains within a few per cent of the step.
-    from idse.tuning.criteria import JointGains
+    from tuning.criteria import JointGains
 
     j_diag = result.joints[0]
     gains = {"joint1": JointGains(Kp=j_diag.pid.Kp, Ki=j_diag.pid.Ki, Kd=j_diag.pid.Kd)}
@@ -101,7 +101,7 @@ def test_free_base_inertia_model_predicts_the_nonlinear_loop_better(result):
 
 
 def test_given_gains_are_analyzed_not_tuned():
-    from idse.tuning.criteria import JointGains
+    from tuning.criteria import JointGains
 
     spec = TuningSpec(joints=["joint3"], gains={"joint3": JointGains(Kp=50.0, Ki=1.0, Kd=2.0)})
     (j,) = tune_configuration(spec, verify=False).joints
@@ -122,7 +122,7 @@ def test_impossible_criterion_is_rejected_naming_the_field(field, value, message
 
 
 def test_negative_given_gain_is_rejected_naming_the_field():
-    from idse.tuning.criteria import JointGains
+    from tuning.criteria import JointGains
 
     with pytest.raises(IdseError, match=r"gains\.joint1\.Kd: must be zero or positive"):
         validate_spec(TuningSpec(gains={"joint1": JointGains(Kp=1.0, Ki=0.0, Kd=-1.0)}))

@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from idse.units import (
+from models.units import (
     counts_to_rad,
     firmware_gain_to_si,
     gains_from_registers,

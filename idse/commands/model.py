@@ -3,10 +3,10 @@
 import argparse
 from pathlib import Path
 
-from idse.errors import IdseError
-from idse.fileio import atomic_write_text
 from models.arm_sdf import arm_sdf
 from models.configurations import CONFIGURATIONS, active_joint_names, load_parameters
+from models.errors import IdseError
+from models.fileio import atomic_write_text
 
 NAME = "model"
 HELP = "list configurations or export a configuration's model as SDFormat"

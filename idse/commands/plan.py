@@ -9,15 +9,15 @@ import json
 import math
 from pathlib import Path
 
-from idse.errors import IdseError
-from idse.fileio import check_output_dir, staged_output
-from idse.planning import default_case_study_search, default_case_study_trajectory
-from idse.planning.planner import Planner, plan_trajectory
-from idse.planning.search import best_feasible, search_lines
-from idse.planning.spec import PlanScenario, SearchSpec
-from idse.yamlio import loads_typed, parse_yaml_text
 from models.arm_sdf import arm_sdf
 from models.configurations import load_parameters
+from models.errors import IdseError
+from models.fileio import check_output_dir, staged_output
+from models.yamlio import loads_typed, parse_yaml_text
+from planning import default_case_study_search, default_case_study_trajectory
+from planning.planner import Planner, plan_trajectory
+from planning.search import best_feasible, search_lines
+from planning.spec import PlanScenario, SearchSpec
 
 NAME = "plan"
 HELP = "plan a GJM joint trajectory (default: the paper's case study) and preview its feasibility"

@@ -25,10 +25,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def execute(scenario_path: str | None, args: argparse.Namespace) -> int:
-    from diagrams.run import execute_scenario
     from diagrams.scenario import load_scenario
-    from idse.errors import IdseError
-    from idse.fileio import check_output_dir
+    from idse.run import execute_scenario
+    from models.errors import IdseError
+    from models.fileio import check_output_dir
 
     scenario = load_scenario(scenario_path, args.overrides)
     check_output_dir(args.out)

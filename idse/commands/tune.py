@@ -6,10 +6,10 @@ import json
 import math
 from pathlib import Path
 
-from idse.errors import IdseError
-from idse.fileio import atomic_write_text, staged_output
-from idse.tuning.criteria import TuningSpec
-from idse.yamlio import load_typed, parse_yaml_text
+from models.errors import IdseError
+from models.fileio import atomic_write_text, staged_output
+from models.yamlio import load_typed, parse_yaml_text
+from tuning.criteria import TuningSpec
 
 NAME = "tune"
 HELP = "design and tune the joint PID gains of a configuration (default: the case study's joints 1 and 3)"
@@ -65,8 +65,8 @@ def load_spec(path: str | None) -> tuple[TuningSpec, object | None]:
 
 def plan_samples(params, scenario) -> list[list[float]]:
     """Active-joint samples (about 25) along the scenario's planned trajectory, or the case-study line's."""
-    from idse.planning import default_case_study_trajectory, plan_trajectory
-    from idse.tuning.api import samples_along
+    from planning import default_case_study_trajectory, plan_trajectory
+    from tuning.api import samples_along
 
     trajectory = scenario.trajectory if scenario is not None else default_case_study_trajectory()
     return samples_along(plan_trajectory(trajectory, params).q)
@@ -114,8 +114,8 @@ def format_result(data: dict) -> str:
 
 def run(args: argparse.Namespace) -> int:
     """Run the subcommand; returns the exit status."""
-    from idse.tuning.api import require_criteria_met, tune_configuration
     from models.configurations import load_parameters
+    from tuning.api import require_criteria_met, tune_configuration
 
     spec, scenario = load_spec(args.scenario)
     if args.config:
@@ -133,7 +133,7 @@ def run(args: argparse.Namespace) -> int:
     data = _finite(raw)
     text = json.dumps(data, indent=2)
     if args.out:
-        from idse.tuning.plot import save_step_response
+        from tuning.plot import save_step_response
 
         try:
             with staged_output(Path(args.out)) as stage:

@@ -8,8 +8,8 @@ from pathlib import Path
 
 from pydrake.systems.framework import Diagram
 
-from idse.errors import IdseError
-from idse.fileio import atomic_write_bytes
+from models.errors import IdseError
+from models.fileio import atomic_write_bytes
 
 DOT_TIMEOUT_S = 60.0
 

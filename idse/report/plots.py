@@ -14,11 +14,11 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Rectangle
 
-from idse.fileio import atomic_write_bytes
 from idse.report.logs import RunLog
-from idse.units import DEG_PER_RAD
+from models.fileio import atomic_write_bytes
 from models.parameters import LINK_NAMES, ArmParameters
 from models.plant import ArmHandles
+from models.units import DEG_PER_RAD
 
 DPI = 120
 FIG10 = "fig10_initial_configuration.png"

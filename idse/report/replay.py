@@ -13,11 +13,11 @@ import threading
 from pathlib import Path
 from types import TracebackType
 
-from pydrake.geometry import Meshcat, MeshcatParams, MeshcatVisualizer, MeshcatVisualizerParams, SceneGraph
-from pydrake.systems.framework import DiagramBuilder
+from pydrake.geometry import Meshcat, MeshcatParams, MeshcatVisualizer
 
-from idse.errors import IdseError
-from idse.fileio import atomic_write_text
+from diagrams.visualization import add_meshcat_visualizer  # noqa: F401 (re-exported)
+from models.errors import IdseError
+from models.fileio import atomic_write_text
 
 REPLAY_HTML = "replay.html"
 LOOPBACK = "127.0.0.1"
@@ -30,16 +30,6 @@ def make_local_meshcat(port: int = 0, host: str = "localhost") -> tuple[Meshcat,
     except RuntimeError as e:
         raise IdseError(f"meshcat: cannot serve on {host}:{port} ({str(e).splitlines()[0]})") from None
     return meshcat, meshcat.web_url()
-
-
-def add_meshcat_visualizer(
-    builder: DiagramBuilder, scene_graph: SceneGraph, meshcat: Meshcat, publish_period: float | None = None
-) -> MeshcatVisualizer:
-    """Add a MeshcatVisualizer of ``scene_graph``'s illustration geometry to ``builder``, drawing into ``meshcat``."""
-    params = MeshcatVisualizerParams()
-    if publish_period is not None:
-        params.publish_period = publish_period
-    return MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat, params)
 
 
 def start_recording(visualizer: MeshcatVisualizer) -> None:

@@ -7,7 +7,7 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
-from idse.errors import IdseError
+from models.errors import IdseError
 
 
 def _umask() -> int:

@@ -5,8 +5,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from idse.errors import IdseError
-from idse.planning.spec import PATH_KINDS, TIMINGS, PathSpec
+from models.errors import IdseError
+from planning.spec import PATH_KINDS, TIMINGS, PathSpec
 
 MIN_LENGTH = 1e-4
 """m; a path shorter than this is rejected as zero-length."""

@@ -15,14 +15,14 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, MatrixGain
 
-from idse.tuning.pd_design import JointModel
-from idse.tuning.tuner import StepMetrics, step_metrics
 from models.configurations import active_joint_names
 from models.parameters import ArmParameters, ServoRegisters
 from models.plant import add_arm, arm_handles
 from systems.controllers import DigitalPid
 from systems.motor import add_dc_motors, apply_back_emf_damping, servos_for_joints
 from systems.servo import add_servos
+from tuning.pd_design import JointModel
+from tuning.tuner import StepMetrics, step_metrics
 
 
 def _input(block, name: str):

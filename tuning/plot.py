@@ -6,7 +6,7 @@ from pathlib import Path
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from idse.fileio import atomic_write_bytes
+from models.fileio import atomic_write_bytes
 
 
 def step_response_figure(result):

@@ -15,11 +15,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from idse.errors import IdseError
-from idse.planning.planner import Planner
-from idse.planning.preview import preview_plan
-from idse.planning.spec import PathSpec, PreviewSpec, SearchSpec, TrajectorySpec
+from models.errors import IdseError
 from models.parameters import ArmParameters
+from planning.planner import Planner
+from planning.preview import preview_plan
+from planning.spec import PathSpec, PreviewSpec, SearchSpec, TrajectorySpec
 
 
 @dataclass

@@ -6,12 +6,12 @@ from dataclasses import dataclass, field
 import numpy as np
 from pydrake.trajectories import PiecewisePolynomial
 
-from idse.errors import IdseError
-from idse.planning.preview import PreviewReport, preview_plan
-from idse.planning.references import BaseReference, PathReference, path_reference
-from idse.planning.spec import EE_TASKS, HOLD_BASE, MODES, TrajectorySpec
+from models.errors import IdseError
 from models.parameters import JOINT_NAMES, ArmParameters
 from models.plant import ArmHandles, make_plant
+from planning.preview import PreviewReport, preview_plan
+from planning.references import BaseReference, PathReference, path_reference
+from planning.spec import EE_TASKS, HOLD_BASE, MODES, TrajectorySpec
 from systems.gjm import Gjm, GjmTerms, solve_small
 
 BREAKDOWN_SIGMA = 1e-6

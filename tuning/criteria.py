@@ -7,7 +7,7 @@ import dataclasses
 import math
 from dataclasses import dataclass, field
 
-from idse.errors import IdseError
+from models.errors import IdseError
 
 
 @dataclass

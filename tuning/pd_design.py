@@ -12,10 +12,10 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from idse.errors import IdseError
-from idse.tuning.criteria import TuningSpec
 from models.configurations import active_joint_names
+from models.errors import IdseError
 from models.parameters import JOINT_NAMES, ArmParameters, ServoParameters, servo_catalog
+from tuning.criteria import TuningSpec
 
 
 @dataclass

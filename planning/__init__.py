@@ -2,10 +2,10 @@
 
 import math
 
-from idse.planning.planner import Plan, Planner, plan_trajectory
-from idse.planning.preview import CheckResult, PreviewReport, preview_plan
-from idse.planning.search import Candidate, search_lines
-from idse.planning.spec import (
+from planning.planner import Plan, Planner, plan_trajectory
+from planning.preview import CheckResult, PreviewReport, preview_plan
+from planning.search import Candidate, search_lines
+from planning.spec import (
     BaseReferenceSpec,
     PathSpec,
     PlanScenario,

@@ -12,9 +12,9 @@ import numpy as np
 from scipy.linalg import expm
 from scipy.optimize import minimize
 
-from idse.errors import IdseError
-from idse.tuning.criteria import TuningCriteria, TuningSpec
-from idse.tuning.pd_design import JointModel, PdDesign
+from models.errors import IdseError
+from tuning.criteria import TuningCriteria, TuningSpec
+from tuning.pd_design import JointModel, PdDesign
 
 
 @dataclass

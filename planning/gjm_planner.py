@@ -13,9 +13,9 @@ state holds the final pose with zero rates.
 import numpy as np
 from pydrake.systems.framework import BasicVector, Context, DiscreteValues, LeafSystem
 
-from idse.planning.planner import Planner, rk4_step
-from idse.planning.spec import TrajectorySpec
 from models.parameters import ArmParameters
+from planning.planner import Planner, rk4_step
+from planning.spec import TrajectorySpec
 
 
 class GjmPlanner(LeafSystem):

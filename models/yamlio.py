@@ -14,7 +14,7 @@ from typing import Any, TypeVar
 import yaml
 from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
 
-from idse.errors import IdseError
+from models.errors import IdseError
 
 T = TypeVar("T")
 

@@ -5,15 +5,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from idse.errors import IdseError
-from idse.tuning.criteria import TuningSpec, validate_spec
-from idse.tuning.pd_design import JointModel, PdDesign, check_joints, damping_ratio, design_pd, joint_models
-from idse.tuning.tuner import PidTuning, analyze_linear, criteria_met, linear_step, tune_pid
-from idse.tuning.verify import NonlinearResult, verify_step
-from idse.units import ENCODER_COUNTS_PER_REV
 from models.configurations import load_parameters
+from models.errors import IdseError
 from models.parameters import ArmParameters
+from models.units import ENCODER_COUNTS_PER_REV
 from systems.controllers import firmware_registers_from_si
+from tuning.criteria import TuningSpec, validate_spec
+from tuning.pd_design import JointModel, PdDesign, check_joints, damping_ratio, design_pd, joint_models
+from tuning.tuner import PidTuning, analyze_linear, criteria_met, linear_step, tune_pid
+from tuning.verify import NonlinearResult, verify_step
 
 
 @dataclass

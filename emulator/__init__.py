@@ -1,0 +1,1 @@
+"""Virtual hardware: a simulated free-base arm behind the servos' serial protocol and the IMU link, on a pty."""

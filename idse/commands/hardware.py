@@ -1,0 +1,32 @@
+"""``idse hardware scan|read|run``: the real (or emulated) arm over its serial ports.
+
+Each action is a module ``idse.commands.hardware_<action>`` with ``NAME``, ``HELP``, ``add_arguments`` and
+``run``, as the top-level subcommands are.
+"""
+
+import argparse
+import importlib
+
+NAME = "hardware"
+HELP = "talk to the arm's servos and IMUs over serial ports: scan the bus, read a servo, run a scenario on hardware"
+ACTION_MODULES = ("hardware_scan", "hardware_read", "hardware_run")
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """One sub-parser per action module that exists."""
+    sub = p.add_subparsers(dest="hardware_action", required=True, metavar="ACTION")
+    for name in ACTION_MODULES:
+        try:
+            module = importlib.import_module(f"idse.commands.{name}")
+        except ModuleNotFoundError as e:
+            if e.name == f"idse.commands.{name}":
+                continue
+            raise
+        action = sub.add_parser(module.NAME, help=module.HELP, description=module.HELP)
+        module.add_arguments(action)
+        action.set_defaults(_hardware_run=module.run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the chosen action; returns the exit status."""
+    return args._hardware_run(args)
