@@ -6,12 +6,13 @@ from dataclasses import dataclass, field
 import numpy as np
 from pydrake.trajectories import PiecewisePolynomial
 
+from models.constraints import validate
 from models.errors import IdseError
 from models.parameters import JOINT_NAMES, ArmParameters
 from models.plant import ArmHandles, make_plant
 from planning.preview import PreviewReport, preview_plan
 from planning.references import BaseReference, PathReference, path_reference
-from planning.spec import EE_TASKS, HOLD_BASE, MODES, TrajectorySpec
+from planning.spec import EE_TASKS, JOINT_MODES, TrajectorySpec
 from systems.gjm import Gjm, GjmTerms, solve_small
 
 BREAKDOWN_SIGMA = 1e-6
@@ -204,23 +205,11 @@ def start_state(spec: TrajectorySpec, params: ArmParameters, joint_names: list[s
 
 
 def validate_spec(spec: TrajectorySpec, n: int) -> None:
-    """Raise IdseError naming the first field of ``spec`` that cannot be planned with n active joints."""
-    if spec.mode not in MODES:
-        raise IdseError(f"trajectory.mode: unknown mode '{spec.mode}' (known: {', '.join(MODES)})")
-    if spec.hold_base not in HOLD_BASE:
-        raise IdseError(f"trajectory.hold_base: unknown value '{spec.hold_base}' (known: {', '.join(HOLD_BASE)})")
-    for name in ("duration_s", "sample_period_s", "integration_step_s"):
-        value = getattr(spec, name)
-        if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-            raise IdseError(f"trajectory.{name}: must be a positive number of seconds, got {value!r}")
-    for name in ("correction_gain", "dls_damping"):
-        value = getattr(spec, name)
-        if not (math.isfinite(value) and value >= 0):
-            raise IdseError(f"trajectory.{name}: must be zero or positive, got {value!r}")
-    if not spec.preview.singular_threshold > 0:
-        raise IdseError("trajectory.preview.singular_threshold: must be positive")
-    if not spec.preview.speed_fraction > 0:
-        raise IdseError("trajectory.preview.speed_fraction: must be positive")
+    """Raise IdseError naming the first field of ``spec`` that cannot be planned with n active joints: the
+    constraints declared on ``TrajectorySpec`` (``models.constraints``), then the rules that need n."""
+    validate(spec, "trajectory")
+    if spec.mode in JOINT_MODES:
+        return  # the joints are prescribed: no EE task to fit to the active joints
     task = resolve_ee_task(spec, n)
     rows = len(_EE_ROWS[task]) + {"ee": 0, "concurrent": 3, "zero_disturbance": 1 if spec.hold_base == "yaw"
                                    else 3}[spec.mode]
@@ -243,6 +232,9 @@ class Planner:
     def task_model(self, spec: TrajectorySpec) -> tuple[TaskModel, np.ndarray, np.ndarray]:
         """(task model, base0, q0) for a spec, with every check that needs no integration."""
         validate_spec(spec, len(self.joint_names))
+        if spec.mode in JOINT_MODES:
+            raise IdseError(f"trajectory.mode: '{spec.mode}' prescribes the joints and has no end-effector task to "
+                            "integrate on line (use controller.plan_source: offline)")
         base0, q0 = start_state(spec, self.params, self.joint_names)
         gjm = Gjm(self.handles, np.array(spec.initial_momentum, dtype=float))
         g0 = gjm.terms(base0, q0)
@@ -292,7 +284,19 @@ class Planner:
                                 f"system centre of mass, beyond the arm's reach about it ({reach:.3f} m)")
 
     def integrate(self, spec: TrajectorySpec, step: float | None = None, sample_period: float | None = None) -> Plan:
-        """RK4 integration of the task ODE at ``step`` (default spec.integration_step_s), sampled by Hermite."""
+        """RK4 integration of the task ODE at ``step`` (default spec.integration_step_s), sampled by Hermite.
+
+        Joint-space modes (joint, reorient) prescribe q(t) and integrate only the base (``planning.joint_space``).
+        """
+        if spec.mode in JOINT_MODES:
+            validate_spec(spec, len(self.joint_names))
+            if spec.mode == "joint":
+                from planning.joint_space import plan_joint_space
+
+                return plan_joint_space(self, spec, step, sample_period)
+            from planning.reorient import plan_reorient
+
+            return plan_reorient(self, spec, step, sample_period)
         model, base0, q0 = self.task_model(spec)
         n = len(q0)
         duration = spec.duration_s

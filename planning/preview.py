@@ -6,6 +6,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from models.parameters import JOINT_NAMES, ArmParameters, servo_catalog
+from planning.spec import JOINT_MODES
 
 ASSUMPTIONS = (
     "the table is centred at the world origin with its edges along the world axes",
@@ -86,11 +87,18 @@ def preview_plan(plan, params: ArmParameters) -> PreviewReport:
     t = plan.t
     # Singularity, at the integration nodes where the task GJM was evaluated.
     sig = plan.node_sigma_min
-    bad = sig < pv.singular_threshold
-    checks.append(CheckResult(
-        "singularity", not bad.any(), _first(plan.node_t, bad), float(sig.min()), pv.singular_threshold,
-        f"smallest singular value of the task GJM {sig.min():.4f} (threshold {pv.singular_threshold}), "
-        f"largest condition number {np.nanmax(plan.node_cond):.1f}"))
+    max_cond = float(np.max(plan.node_cond)) if not np.isnan(plan.node_cond).all() else math.nan
+    if spec.mode in JOINT_MODES:
+        checks.append(CheckResult(
+            "singularity", True, None, float(sig.min()), pv.singular_threshold,
+            f"joints prescribed, no GJM inverted; smallest singular value of the EE point GJM {sig.min():.4f} "
+            "(for information)"))
+    else:
+        bad = sig < pv.singular_threshold
+        checks.append(CheckResult(
+            "singularity", not bad.any(), _first(plan.node_t, bad), float(sig.min()), pv.singular_threshold,
+            f"smallest singular value of the task GJM {sig.min():.4f} (threshold {pv.singular_threshold}), "
+            f"largest condition number {max_cond:.1f}"))
     # Joint limits and speeds.
     idx = [JOINT_NAMES.index(j) for j in plan.joint_names]
     lower = np.array([params.joints[i].lower_limit for i in idx])
@@ -159,8 +167,21 @@ def preview_plan(plan, params: ArmParameters) -> PreviewReport:
         "base_translation_final_m": float(trans[-1]),
         "base_translation_max_m": float(trans.max()),
         "min_singular_value": float(sig.min()),
-        "max_condition_number": float(np.nanmax(plan.node_cond)),
+        "max_condition_number": max_cond,
         "peak_joint_speed_rad_s": {j: float(v) for j, v in zip(plan.joint_names, np.abs(plan.qd).max(axis=0))},
         "dls_used": bool(plan.node_dls.any()),
     }
+    reorient = plan.extras.get("reorient")
+    if reorient is not None:
+        summary["reorient"] = dict(reorient)
+        miss = abs(reorient["predicted_yaw_rad"] - reorient["target_yaw_rad"])
+        checks.append(CheckResult(
+            "reorient_target", miss <= reorient["tolerance_rad"], None if miss <= reorient["tolerance_rad"]
+            else plan.duration, miss, reorient["tolerance_rad"],
+            f"{reorient['loops']} x {reorient['shape']} of {reorient['joints'][0]}, {reorient['joints'][1]} "
+            f"(size {reorient['size_rad']:.4f} rad, {reorient['sense']}): predicted net yaw "
+            f"{math.degrees(reorient['predicted_yaw_rad']):.3f} deg for the target "
+            f"{math.degrees(reorient['target_yaw_rad']):.3f} deg, base translation "
+            f"{reorient['base_translation_norm_m'] * 100:.2f} cm, joints back within "
+            f"{reorient['joints_return_error_rad']:.1e} rad"))
     return PreviewReport(feasible=all(c.passed for c in checks), checks=checks, summary=summary, notes=notes)
