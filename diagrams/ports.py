@@ -12,6 +12,7 @@ STATION_OUTPUTS: dict[str, str] = {
     "arm.velocity_estimated": "rad/s, the servo's present-speed estimate after the bus delay",
     "arm.current_measured": "A, the servo's present current after the bus delay",
     "base.mark_position": "m, world [x, y] of the dark-green mark on the base, from the overhead camera",
+    "base.yaw_measured": "rad, base yaw from the overhead camera's two base marks, unwrapped from frame to frame",
     "imu_base.gyro": "rad/s, 3-axis rate of the base IMU",
     "imu_base.accel": "m/s^2, 3-axis specific force of the base IMU",
     "imu_ee.gyro": "rad/s, 3-axis rate of the end-effector IMU",

@@ -23,7 +23,7 @@ JOINT_AXES: dict[str, tuple[float, float, float]] = {
     "joint6": (1.0, 0.0, 0.0),
 }
 COLORS = {
-    "table": "0.70 0.10 0.10 1",
+    "table": "0.70 0.10 0.10 1",  # red table and dark-green marks, as in the paper's lab (section 2.4)
     "chassis": "0.75 0.75 0.78 1",
     "tank": "0.55 0.60 0.65 1",
     "mark": "0.05 0.35 0.10 1",
@@ -118,6 +118,9 @@ def arm_sdf(params: ArmParameters) -> str:
                 COLORS["tank"]),
         _visual("mark", f"{-0.6 * b.radius:.6g} 0 {0.03 + chassis_t + 0.001 - h:.6g} 0 0 0",
                 _cylinder(b.mark_radius, 0.002), COLORS["mark"]),
+        # The second mark: the camera's base yaw comes from the line between the two (see BaseParameters).
+        _visual("mark2", f"{b.mark2_position[0]:.6g} {b.mark2_position[1]:.6g} {0.03 + chassis_t + 0.001 - h:.6g} "
+                "0 0 0", _cylinder(b.mark2_radius, 0.002), COLORS["mark"]),
     ]
     for k in range(3):
         ang = 2 * np.pi * k / 3 + np.pi / 3

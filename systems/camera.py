@@ -9,7 +9,7 @@ import xml.etree.ElementTree as ET
 from collections.abc import Sequence
 
 import numpy as np
-from pydrake.symbolic import cos, sin
+from pydrake.symbolic import atan2, cos, if_then_else, sin
 from pydrake.systems.framework import Diagram, DiagramBuilder
 
 from models.errors import IdseError
@@ -25,18 +25,31 @@ from systems.comm import (
 )
 
 
-def base_mark_offset(params: ArmParameters) -> np.ndarray:
-    """(x, y) of the visual mark in the base frame, read from the model's own SDFormat (no duplicated number)."""
+def base_mark_offsets(params: ArmParameters) -> dict[str, np.ndarray]:
+    """Visual marks on the base by name (``mark``, ``mark2``): [x, y, z, radius] of each, x, y in the base frame,
+    z the height of its top face above the table, read from the model's own SDFormat (no duplicated number)."""
     from models.arm_sdf import arm_sdf
 
     root = ET.fromstring(arm_sdf(params))
+    marks = {}
     for link in root.iter("link"):
-        if link.get("name") == "base":
-            for visual in link.iter("visual"):
-                if visual.get("name") == "mark":
-                    pose = [float(v) for v in visual.find("pose").text.split()]
-                    return np.array(pose[:2])
-    raise IdseError("camera: the model has no visual named 'mark' on the base")
+        if link.get("name") != "base":
+            continue
+        base_z = float(link.find("pose").text.split()[2])
+        for visual in link.iter("visual"):
+            if visual.get("name") in ("mark", "mark2"):
+                pose = [float(v) for v in visual.find("pose").text.split()]
+                cyl = visual.find("geometry/cylinder")
+                radius, length = float(cyl.find("radius").text), float(cyl.find("length").text)
+                marks[visual.get("name")] = np.array([pose[0], pose[1], base_z + pose[2] + length / 2, radius])
+    if "mark" not in marks:
+        raise IdseError("camera: the model has no visual named 'mark' on the base")
+    return marks
+
+
+def base_mark_offset(params: ArmParameters) -> np.ndarray:
+    """(x, y) of the visual mark in the base frame, read from the model's own SDFormat (no duplicated number)."""
+    return base_mark_offsets(params)["mark"][:2]
 
 
 def mark_world_position(base_pose: np.ndarray, offset: np.ndarray) -> np.ndarray:
@@ -53,11 +66,13 @@ def base_position_from_mark(mark_xy: np.ndarray, yaw: float, offset: np.ndarray)
 
 
 def add_camera_mark_leaves(builder: DiagramBuilder, offset: Sequence[float], params: CameraParameters | None = None,
-                           seed: int = 0, state_select=None, outputs: Sequence[str] | None = None) -> BlockPorts:
+                           seed: int = 0, state_select=None, outputs: Sequence[str] | None = None,
+                           offset2: Sequence[float] | None = None) -> BlockPorts:
     """Add the ``CameraMark`` leaves flat into ``builder`` (arguments as ``CameraMark``); returns its ports.
 
     ``state_select`` = (width, indices): the input takes a wider vector (the plant state) and reads the indices.
-    ``outputs``: build only these ports (default both).
+    ``outputs``: build only these ports (default all). ``offset2``: the second mark's (x, y) in the base frame;
+    with it the block also has ``yaw_measured``.
     """
     params = params or CameraParameters()
     if not params.rate_hz > 0 or params.latency_s < 0:
@@ -67,25 +82,42 @@ def add_camera_mark_leaves(builder: DiagramBuilder, offset: Sequence[float], par
     lag = int(round(params.latency_s * params.rate_hz))
     ox, oy = float(offset[0]), float(offset[1])
     cu, cv = params.width_px // 2, params.height_px // 2
-    seeds = lcg_seeds(seed, 2)
+    with_yaw = offset2 is not None and (outputs is None or "yaw_measured" in outputs)
+    seeds = lcg_seeds(seed, 4 if with_yaw else 2)
+    nreg = 2 + 2 * (lag + 1)  # one mark's noise streams and frame register
 
-    def build(u, x):
+    def mark_frames(u, x, offset_xy, stream_seeds):
         bx, by, yaw = u["base_pose"]
-        normals, gen_next = gaussian_noise_expressions(x[:2], seeds)
-        mx = bx + cos(yaw) * ox - sin(yaw) * oy
-        my = by + sin(yaw) * ox + cos(yaw) * oy
+        normals, gen_next = gaussian_noise_expressions(x[:2], stream_seeds)
+        mx = bx + cos(yaw) * offset_xy[0] - sin(yaw) * offset_xy[1]
+        my = by + sin(yaw) * offset_xy[0] + cos(yaw) * offset_xy[1]
         # Pixel offsets from the image centre (a zero state is the table origin before the first frame).
         col = round_expression(mx / px + params.noise_px * normals[0])
         row = round_expression(-my / px + params.noise_px * normals[1])
         frames = x[2:]  # shift register: [newest col, row, ..., published col, row]
         dynamics = list(gen_next) + [col, row] + [frames[i] for i in range(2 * lag)]
-        c_out, r_out = frames[2 * lag], frames[2 * lag + 1]
+        # The frame published after this update: the newest one without latency.
+        following = (col, row) if lag == 0 else (frames[2 * lag - 2], frames[2 * lag - 1])
+        return dynamics, (frames[2 * lag], frames[2 * lag + 1]), following
+
+    def build(u, x):
+        dynamics, (c_out, r_out), following = mark_frames(u, x[:nreg], (ox, oy), seeds[:2])
         rows = [("mark_position", [c_out * px, -r_out * px]), ("mark_pixel", [c_out + cu, r_out + cv])]
+        if with_yaw:
+            dyn2, _, following2 = mark_frames(u, x[nreg:2 * nreg], offset2, seeds[2:])
+            yaw_prev = x[2 * nreg]
+            dc, dr = following2[0] - following[0], following2[1] - following[1]
+            base_angle = math.atan2(offset2[1] - oy, offset2[0] - ox)
+            raw = atan2(-dr, dc) - base_angle
+            # Unwrapped against the last estimate; held while the marks coincide (before the first frame).
+            unwrapped = yaw_prev + atan2(sin(raw - yaw_prev), cos(raw - yaw_prev))
+            dynamics = dynamics + dyn2 + [if_then_else(dc * dc + dr * dr > 0.5, unwrapped, yaw_prev)]
+            rows.append(("yaw_measured", [yaw_prev]))
         return keep_outputs(rows, outputs), dynamics
 
     spec = ("base_pose", 3) if state_select is None else ("base_pose", *state_select)
-    return BlockPorts(*add_symbolic_block(builder, "camera_mark", [spec], build, 2 + 2 * (lag + 1),
-                                          period))
+    return BlockPorts(*add_symbolic_block(builder, "camera_mark", [spec], build,
+                                          2 * nreg + 1 if with_yaw else nreg, period))
 
 
 class CameraMark(Diagram):
@@ -94,7 +126,8 @@ class CameraMark(Diagram):
     Constructor: ``CameraMark(offset, params=CameraParameters(), seed=0)``; ``offset`` the mark (x, y) in the
     base frame (``base_mark_offset(arm_params)``). Input port ``base_pose`` (3: x, y, yaw of the base in the
     world). Output ports: ``mark_position`` (2, m, world), ``mark_pixel`` (2, [column, row] of the centroid; the
-    table origin before the first frame arrives).
+    table origin before the first frame arrives); with ``offset2`` (the second mark) also ``yaw_measured`` (1, rad,
+    the base yaw from the line between the two marks, unwrapped from frame to frame, 0 before the first frame).
     Per frame: world mark position, plus Gaussian centroid noise of ``noise_px`` pixels, rounded to the pixel grid;
     the value is published ``round(latency_s * rate_hz)`` frames later (ASSUMED latency in whole frames).
     ASSUMED: the camera looks straight down with its optical axis over the table origin, image columns along
@@ -102,12 +135,13 @@ class CameraMark(Diagram):
     ``add_camera`` adds it flat, fed from the plant state.
     """
 
-    def __init__(self, offset: Sequence[float], params: CameraParameters | None = None, seed: int = 0) -> None:
+    def __init__(self, offset: Sequence[float], params: CameraParameters | None = None, seed: int = 0,
+                 offset2: Sequence[float] | None = None) -> None:
         super().__init__()
         self.params, self.seed = params or CameraParameters(), seed
         self.latency_frames = int(round(self.params.latency_s * self.params.rate_hz))
         builder = DiagramBuilder()
-        ports = add_camera_mark_leaves(builder, offset, params, seed)
+        ports = add_camera_mark_leaves(builder, offset, params, seed, offset2=offset2)
         export_ports(builder, ports.inputs, ports.outputs)
         builder.BuildInto(self)
 
@@ -133,29 +167,42 @@ def add_camera(builder: DiagramBuilder, handles, params: ArmParameters, camera: 
 def add_camera_measurement(builder: DiagramBuilder, handles, params: ArmParameters,
                            camera: CameraParameters | None = None, ideal: bool = False, noise: bool = True,
                            seed: int = 0):
-    """The camera's mark position (2, m, world) as an output port, fed from the plant state of ``handles``.
+    """The camera's mark position (2, m, world) as an output port (``add_camera_measurements`` without yaw)."""
+    return add_camera_measurements(builder, handles, params, camera, ideal, noise, seed,
+                                   yaw=False)["mark_position"]
+
+
+def add_camera_measurements(builder: DiagramBuilder, handles, params: ArmParameters,
+                            camera: CameraParameters | None = None, ideal: bool = False, noise: bool = True,
+                            seed: int = 0, yaw: bool = True) -> dict:
+    """Output ports ``mark_position`` (2, m, world) and, with ``yaw``, ``yaw_measured`` (1, rad), fed from the
+    plant state of ``handles``.
 
     ``noise`` False drops the centroid noise (pixel rounding and latency stay); ``ideal`` True gives the exact
-    mark position, continuously. NOTE: this is the MARK, at ``base_mark_offset`` from the base origin; the base
-    origin follows with a yaw estimate (``base_position_from_mark``).
+    mark position and base yaw, continuously. NOTE: this is the MARK, at ``base_mark_offset`` from the base
+    origin; the base origin follows with the yaw (``base_position_from_mark``). The yaw is that of the line from
+    the first mark to the second, both pixel-quantized with their own noise, unwrapped from frame to frame.
     """
     camera = camera or CameraParameters()
     if not noise:
         camera = replace(camera, noise_px=0.0)
     plant = handles.plant
     nx = plant.num_positions() + plant.num_velocities()
+    offsets = base_mark_offsets(params)
+    names = ("mark_position", "yaw_measured") if yaw else ("mark_position",)
     if not ideal:
-        ports = add_camera_mark_leaves(builder, base_mark_offset(params), camera, seed,
-                                       state_select=(nx, handles.base_q), outputs=("mark_position",))
+        ports = add_camera_mark_leaves(builder, offsets["mark"][:2], camera, seed, state_select=(nx, handles.base_q),
+                                       outputs=names, offset2=offsets["mark2"][:2] if yaw else None)
         builder.Connect(plant.get_state_output_port(), ports.input("base_pose"))
-        return ports["mark_position"]
-    ox, oy = base_mark_offset(params)
+        return {name: ports[name] for name in names}
+    ox, oy = offsets["mark"][:2]
 
     def build(u, _x):
-        bx, by, yaw = u["base_pose"]
-        return [("mark_position", [bx + cos(yaw) * ox - sin(yaw) * oy, by + sin(yaw) * ox + cos(yaw) * oy])], None
+        bx, by, th = u["base_pose"]
+        rows = [("mark_position", [bx + cos(th) * ox - sin(th) * oy, by + sin(th) * ox + cos(th) * oy]),
+                ("yaw_measured", [th])]
+        return keep_outputs(rows, names), None
 
     in_ports, out_ports = add_symbolic_block(builder, "camera_ideal", [("base_pose", nx, handles.base_q)], build)
     builder.Connect(plant.get_state_output_port(), in_ports["base_pose"])
-    return out_ports["mark_position"]
-
+    return out_ports
