@@ -1,0 +1,79 @@
+"""The hardware station: serial I/O systems in place of the plant, exporting exactly the sim station's ports.
+
+``arm.command`` goes to the servo bus system (SYNC_WRITE each bus period); ``arm.position_measured``,
+``arm.velocity_estimated`` and ``arm.current_measured`` come from its BULK_READ; ``imu_*.gyro`` / ``imu_*.accel``
+from the IMU link system; ``base.*`` from the camera system. Measurements the hardware lacks are NaN: the IMUs
+without an IMU port (or before their first frame), the base position without a vision source, the current of a
+servo without a current register (MX-28). The controller diagram (``diagrams.controller``) connects to it by
+name, unchanged, as it does to the sim station (``diagrams.closed_loop.connect_by_name``).
+"""
+
+from dataclasses import dataclass
+
+from pydrake.systems.framework import Diagram, DiagramBuilder
+
+from diagrams.ports import STATION_INPUTS, STATION_OUTPUTS
+from diagrams.scenario import Scenario
+from hardware_interface.bus_system import BUS_COMMAND_MODES, ServoBusSystem, ServoLayout, servo_layout
+from hardware_interface.camera_system import CameraBaseSystem
+from hardware_interface.imu_system import IMU_MOUNTS, ImuLinkSystem
+from hardware_interface.safety import HardwareSettings
+from models.errors import IdseError
+from models.parameters import ArmParameters
+
+BUS_PORTS = ("arm.position_measured", "arm.velocity_estimated", "arm.current_measured")
+
+
+@dataclass
+class HardwareStation:
+    diagram: Diagram
+    bus_system: ServoBusSystem
+    imu_system: ImuLinkSystem
+    camera_system: CameraBaseSystem
+    layout: ServoLayout
+    command_mode: str
+
+
+def check_command_mode(command_mode: str, scheme: str) -> None:
+    if command_mode not in BUS_COMMAND_MODES:
+        raise IdseError(f"controller.scheme: '{scheme}' commands in {command_mode} mode, which the MX servos "
+                        f"(Protocol 1.0) cannot take on hardware; use a scheme in {' or '.join(BUS_COMMAND_MODES)} "
+                        "mode (firmware_pid, computed_torque)")
+
+
+def make_hardware_station(scenario: Scenario, params: ArmParameters, joint_names: list[str], command_mode: str,
+                          bus, imu_link=None, settings: HardwareSettings | None = None, timing=None,
+                          vision=None) -> HardwareStation:
+    """The station Diagram on ``bus`` (a ``DynamixelBus``) and ``imu_link`` (an ``ImuLink`` or None).
+
+    Nothing is sent or read while building: the bus is first used by the start-up (``bus_startup``) and then
+    each bus period by the bus system's update.
+    """
+    settings = settings or HardwareSettings()
+    check_command_mode(command_mode, scenario.controller.scheme)
+    period = scenario.instrumentation.bus.period_s
+    layout = servo_layout(params, joint_names)
+    builder = DiagramBuilder()
+    bus_system = builder.AddNamedSystem("servo_bus", ServoBusSystem(
+        bus, layout, command_mode, period, settings, params.base.air_supply_s, timing=timing))
+    imu_timeout = settings.imu_timeout_s if imu_link is not None else float("inf")
+    imu_system = builder.AddNamedSystem("imu_link", ImuLinkSystem(imu_link, scenario.instrumentation.imu, period,
+                                                                  imu_timeout))
+    base_names = [n for n in STATION_OUTPUTS if n.startswith("base.")]
+    camera = builder.AddNamedSystem("camera", CameraBaseSystem(base_names, period, vision))
+    builder.ExportInput(bus_system.GetInputPort("arm.command"), "arm.command")
+    sources = {name: bus_system for name in BUS_PORTS}
+    for mount in IMU_MOUNTS.values():
+        sources[f"{mount}.gyro"] = sources[f"{mount}.accel"] = imu_system
+    sources.update({name: camera for name in base_names})
+    missing = [n for n in STATION_OUTPUTS if n not in sources]
+    if missing:
+        raise AssertionError(f"hardware station: no source for station output(s) {missing} (diagrams.ports)")
+    for name in STATION_OUTPUTS:
+        builder.ExportOutput(sources[name].GetOutputPort(name), name)
+    diagram = builder.Build()
+    diagram.set_name("hardware_station")
+    inputs = {diagram.get_input_port(i).get_name() for i in range(diagram.num_input_ports())}
+    if inputs != set(STATION_INPUTS):
+        raise AssertionError(f"hardware station inputs {sorted(inputs)} differ from diagrams.ports")
+    return HardwareStation(diagram, bus_system, imu_system, camera, layout, command_mode)

@@ -1,0 +1,192 @@
+"""A run on hardware, or on hardware and in simulation at once (IDSE mode, paper section 3.1), from one controller.
+
+The controller diagram (``diagrams.controller``) is the one a simulation runs, connected to the hardware
+station by port name (``connect_by_name``): it reads the hardware's measurements. In IDSE mode (``both``) the sim
+station sits in the same diagram and receives the same ``arm.command``; its outputs feed nothing. One
+``Simulator`` paced at real time (rate 1) advances both, so the two series share one time base.
+
+``RowRecorder`` (a simulator monitor) writes one log row per bus cycle as the run goes; ``hardware_log`` then
+puts the hardware series under the simulation's column names and, in IDSE mode, the simulation's under
+``sim_``-prefixed names.
+"""
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import Diagram, DiagramBuilder, EventStatus
+
+from diagrams.closed_loop import connect_by_name, input_port_names
+from diagrams.controller import ControllerDiagram, make_controller_diagram
+from diagrams.hardware_station import HardwareStation, make_hardware_station
+from diagrams.run import Run, gains_for, plan_for, run_log
+from diagrams.scenario import Scenario
+from diagrams.sim_station import SimStation, make_sim_station
+from hardware_interface.safety import HardwareSettings
+from models.configurations import load_parameters
+from models.parameters import ArmParameters
+from models.runlog import RunLog
+
+MODES = ("hardware", "both")
+
+
+@dataclass
+class HardwareRun:
+    scenario: Scenario
+    params: ArmParameters
+    plan: object
+    gains: dict
+    tuning: object | None
+    controller: ControllerDiagram
+    station: HardwareStation
+    sim: SimStation | None
+    diagram: Diagram
+    hold_s: float
+    simulator: Simulator | None = None
+
+    @property
+    def mode(self) -> str:
+        return "both" if self.sim is not None else "hardware"
+
+
+def build_hardware_run(scenario: Scenario, bus, imu_link=None, both: bool = False,
+                       settings: HardwareSettings | None = None, timing=None) -> HardwareRun:
+    """Plan, tune and build the controller, the hardware station and (``both``) the sim station."""
+    params = load_parameters(scenario.config, scenario.params_file or None)
+    plan = plan_for(scenario, params)
+    gains, tuning = gains_for(scenario, params, plan)
+    hold = max(0.0, scenario.end_time - plan.duration) + 1.0
+    controller = make_controller_diagram(scenario, params, plan, gains, hold_s=hold)
+    station = make_hardware_station(scenario, params, list(plan.joint_names), controller.command_mode, bus,
+                                    imu_link, settings, timing)
+    builder = DiagramBuilder()
+    builder.AddNamedSystem("controller", controller.diagram)
+    builder.AddNamedSystem("hardware_station", station.diagram)
+    connect_by_name(builder, station.diagram, controller.diagram)
+    sim = None
+    if both:
+        sim = make_sim_station(scenario, params, controller.command_mode, controller.firmware_registers)
+        builder.AddNamedSystem("sim_station", sim.diagram)
+        for name in sorted(input_port_names(sim.diagram)):  # the same commands as the hardware
+            builder.Connect(controller.diagram.GetOutputPort(name), sim.diagram.GetInputPort(name))
+    diagram = builder.Build()
+    diagram.set_name(f"idse_{'both' if both else 'hardware'}_{scenario.name}")
+    return HardwareRun(scenario, params, plan, gains, tuning, controller, station, sim, diagram, hold)
+
+
+def initialize_hardware_run(run: HardwareRun, first, realtime_rate: float = 1.0) -> Simulator:
+    """A simulator paced at ``realtime_rate`` with the bus state at the start-up read ``first`` and, in IDSE mode,
+    the simulated arm at the plan's start."""
+    from systems.comm import initialize_holds
+
+    simulator = Simulator(run.diagram)
+    root = simulator.get_mutable_context()
+    bus = run.station.bus_system
+    bus.set_measurement(bus.GetMyMutableContextFromRoot(root), first)
+    if run.sim is not None:
+        plan, handles = run.plan, run.sim.handles
+        pctx = run.sim.plant.GetMyMutableContextFromRoot(root)
+        run.sim.plant.SetPositions(pctx, handles.positions(plan.base[0], plan.q[0]))
+        run.sim.plant.SetVelocities(pctx, handles.velocities(plan.base_v[0], plan.qd[0]))
+        if run.scenario.instrumentation.enabled:
+            values = {"arm.position_measured": plan.q[0]}
+            if run.controller.command_mode == "position":
+                values["arm.command"] = plan.q[0]
+            initialize_holds(run.sim.diagram, root, values)
+    simulator.set_target_realtime_rate(realtime_rate)
+    simulator.Initialize()
+    run.simulator = simulator
+    return simulator
+
+
+def hardware_columns(joint_names: list[str]) -> list[str]:
+    """The row layout ``RowRecorder`` writes: the simulation's column names, then hardware-only ones."""
+    cols = ["t", "base_x", "base_y", "base_yaw"]
+    for j in joint_names:
+        cols += [f"q_{j}", f"q_ref_{j}", f"qd_{j}"]
+    cols += ["ee_x", "ee_y", "ee_z", "ee_ref_x", "ee_ref_y", "ee_ref_z"]
+    for j in joint_names:
+        cols += [f"voltage_{j}", f"current_{j}"]
+    cols += ["com_x", "com_y"]
+    cols += [f"supply_voltage_{j}" for j in joint_names]
+    cols += [f"temperature_{j}" for j in joint_names]
+    cols += ["bus_valid"]
+    return cols
+
+
+class RowRecorder:
+    """A simulator monitor: one row per new bus cycle at or after the next log time, written as it goes.
+
+    The base pose comes from ``base.mark_position`` / ``base.yaw_measured`` when measured (else NaN); the
+    end effector and CoM follow from the joints only with a measured base, so they are NaN without a camera.
+    ``voltage_<joint>`` (the motor's terminal voltage in a simulation) is NaN: the servo's present-voltage
+    register gives its supply voltage, logged as ``supply_voltage_<joint>``.
+    """
+
+    def __init__(self, run: HardwareRun, rows) -> None:
+        self.run, self.rows = run, rows
+        self.joints = list(run.plan.joint_names)
+        self.ref = run.plan.joint_trajectory(hold_s=run.hold_s)
+        plan = run.plan
+        self._ee_ref = (plan.t, plan.ee_ref)
+        self.period = run.scenario.outputs.log_period_s
+        self.next_t = 0.0
+        self.cycles = 0
+
+    def __call__(self, root) -> EventStatus:
+        self.record(root)
+        return EventStatus.DidNothing()
+
+    def record(self, root) -> None:
+        bus = self.run.station.bus_system
+        status = bus.status(bus.GetMyContextFromRoot(root))
+        t, cycles = status["stamp"], int(status["cycles"])
+        if cycles <= self.cycles or t < self.next_t - 1e-9:
+            return
+        self.cycles = cycles
+        self.next_t = t + self.period
+        ctx = bus.GetMyContextFromRoot(root)
+        q = bus.GetOutputPort("arm.position_measured").Eval(ctx)
+        qd = bus.GetOutputPort("arm.velocity_estimated").Eval(ctx)
+        m = bus.last_measurement
+        camera = self.run.station.camera_system
+        cctx = camera.GetMyContextFromRoot(root)
+        mark = camera.GetOutputPort("base.mark_position").Eval(cctx) if camera.HasOutputPort(
+            "base.mark_position") else np.full(2, np.nan)
+        yaw = camera.GetOutputPort("base.yaw_measured").Eval(cctx)[0] if camera.HasOutputPort(
+            "base.yaw_measured") else math.nan
+        q_ref = self.ref.value(t).ravel()
+        tp, ee_ref = self._ee_ref
+        ee_ref_now = [float(np.interp(min(t, tp[-1]), tp, ee_ref[:, i])) for i in range(3)]
+        row = [t, mark[0], mark[1], yaw]
+        for k in range(len(self.joints)):
+            row += [q[k], q_ref[k], qd[k]]
+        row += [math.nan] * 3 + ee_ref_now
+        for k in range(len(self.joints)):
+            row += [math.nan, m.current[k]]  # the servos report their supply voltage, not the motor's
+        row += [math.nan, math.nan]
+        row += list(m.voltage) + list(m.temperature)
+        row += [status["valid"]]
+        self.rows.append(row)
+
+
+def sim_log(run: HardwareRun) -> RunLog:
+    """The simulation's log of an IDSE-mode run (the sim station's ground truth, as a simulation run logs it)."""
+    as_run = Run(run.scenario, run.params, run.plan, run.gains, run.tuning, run.sim, run.controller, run.diagram,
+                 run.simulator)
+    return run_log(as_run)
+
+
+def hardware_log(run: HardwareRun, rows) -> RunLog:
+    """The run's log: the recorded hardware rows, plus (IDSE mode) the simulation's series prefixed ``sim_``
+    on the hardware's time base (the sim log's samples interpolated at the hardware rows' times)."""
+    cols = {name: rows.column(name) for name in rows.columns}
+    metadata = {"scenario": run.scenario.name, "config": run.scenario.config, "mode": run.mode}
+    if run.sim is not None and len(rows):
+        sim = sim_log(run)
+        t = cols["t"]
+        for name, values in sim.columns.items():
+            if name != "t":
+                cols[f"sim_{name}"] = np.interp(t, sim.t, values)
+    return RunLog(columns=cols, joint_names=list(run.plan.joint_names), metadata=metadata)

@@ -1,0 +1,133 @@
+"""Start-up of the servo bus before a run: every servo present with the expected model, the registers the
+firmware scheme needs written and read back, the start pose checked, goals set to the present pose, torque on.
+
+Anything wrong here stops before torque goes on, as a one-line ``IdseError`` naming the servo and register.
+"""
+
+import contextlib
+import math
+
+import numpy as np
+
+from hardware_interface.bus_system import (
+    Measurement,
+    ServoLayout,
+    measurement_from_raw,
+    position_command_raw,
+    read_request,
+)
+from models import control_table as ct
+from models.errors import IdseError
+
+STARTUP_TIMEOUT_S = 0.05
+"""s per status packet during start-up: nothing moves yet, so a slow answer costs nothing (the run's cycles use
+the tighter ``HardwareSettings.bus_timeout_s``)."""
+STARTUP_RETRIES = 2
+
+
+@contextlib.contextmanager
+def patient(bus, timeout_s: float = STARTUP_TIMEOUT_S, retries: int = STARTUP_RETRIES):
+    """The bus client with a longer per-packet timeout and more retries for the duration of the block.
+
+    Sets the client's ``timeout_s``/``retries`` and its port handler's ``timeout_ms`` (which
+    ``hardware_interface.sdk_adapter.UrlPortHandler.setPacketTimeout`` reads), then restores them."""
+    port = getattr(bus, "port", None)
+    saved = bus.timeout_s, bus.retries, getattr(port, "timeout_ms", None)
+    bus.timeout_s, bus.retries = timeout_s, retries
+    if saved[2] is not None:
+        port.timeout_ms = 1000.0 * timeout_s
+    try:
+        yield bus
+    finally:
+        bus.timeout_s, bus.retries = saved[0], saved[1]
+        if saved[2] is not None:
+            port.timeout_ms = saved[2]
+
+
+def check_servos(bus, layout: ServoLayout) -> None:
+    """Every servo of the layout answers a PING with the model its joint's parameters name."""
+    for sid in layout.all_ids:
+        model = bus.ping(sid)
+        joint = layout.joint_of[sid]
+        if model is None:
+            raise IdseError(f"servo {sid} ({joint}): no answer to PING on the bus")
+        want = layout.model_numbers[sid]
+        if model != want:
+            raise IdseError(f"servo {sid} ({joint}): model number {model} ({ct.MODEL_NAMES.get(model, '?')}), but "
+                            f"the parameters give {want} ({ct.MODEL_NAMES.get(want, '?')})")
+
+
+def write_confirmed(bus, sid: int, name: str, value: int, joint: str) -> None:
+    """WRITE a register and READ it back; a different value is an IdseError."""
+    bus.write(sid, name, int(value))
+    back = bus.read(sid, name)
+    if back != int(value):
+        raise IdseError(f"servo {sid} ({joint}): register {name} reads back {back} after writing {int(value)}")
+
+
+def configure_registers(bus, layout: ServoLayout, command_mode: str, firmware_registers: np.ndarray | None,
+                        torque_limit: int = 1023) -> dict:
+    """The registers of the scheme on each powered servo, each read back; returns what was set as
+    ``{joint: {register: value}}``. Torque is not switched off first (these are RAM registers, writable with
+    torque on), so an arm already held against gravity is not dropped; unpowered servos get torque off. Each
+    powered servo's goal position is first set to its present position, so a servo already on does not jump."""
+    if layout.unpowered:
+        bus.set_torque(layout.unpowered, False)
+    present = bus.bulk_read({sid: ["present_position"] for sid in layout.powered})
+    bus.sync_write("goal_position", {sid: int(present[sid]["present_position"]) for sid in layout.powered})
+    written: dict[str, dict[str, int]] = {}
+    for k, sid in enumerate(layout.powered):
+        active = k < len(layout.ids)
+        joint = layout.joint_of[sid]
+        model = layout.model_numbers[sid]
+        regs: dict[str, int] = {}
+        torque_mode = active and command_mode == "current"
+        if torque_mode and not ct.register("torque_control_mode_enable").on(model):
+            raise IdseError(f"servo {sid} ({joint}): {ct.MODEL_NAMES.get(model, model)} has no torque mode, which "
+                            "the current-mode scheme needs (MX-64 and MX-106 have it)")
+        if ct.register("torque_control_mode_enable").on(model):
+            regs["torque_control_mode_enable"] = 1 if torque_mode else 0
+        if torque_mode:
+            regs["goal_torque"] = 0
+        if active and command_mode == "position" and firmware_registers is not None:
+            p, i, d = (int(v) for v in np.asarray(firmware_registers)[k])
+            regs.update(p_gain=p, i_gain=i, d_gain=d)
+        regs["torque_limit"] = int(torque_limit)
+        for name, value in regs.items():
+            write_confirmed(bus, sid, name, value, joint)
+        written[joint] = regs
+    return written
+
+
+def read_measurement(bus, layout: ServoLayout) -> Measurement:
+    return measurement_from_raw(layout, bus.bulk_read(read_request(layout)))
+
+
+def check_start_pose(m: Measurement, layout: ServoLayout, q_start: np.ndarray, tolerance_deg: float) -> None:
+    """The measured active joints lie within ``tolerance_deg`` of the plan's start."""
+    err = np.degrees(np.abs(m.q - np.asarray(q_start, dtype=float)))
+    if np.any(err > tolerance_deg):
+        k = int(np.argmax(err))
+        raise IdseError(f"{layout.joint_names[k]}: the arm is {err[k]:.1f} deg from the plan's start pose "
+                        f"(hardware.start_tolerance_deg is {tolerance_deg}); move it there first")
+
+
+def torque_on(bus, layout: ServoLayout, m: Measurement, command_mode: str) -> None:
+    """Goals at the present pose (held joints at their locked angle), then torque on the powered servos."""
+    goals = dict(zip(layout.ids, (int(v) for v in position_command_raw(m.q))))
+    goals.update({sid: int(position_command_raw([a])[0]) for sid, a in layout.held.items()})
+    bus.sync_write("goal_position", goals)
+    bus.set_torque(layout.powered, True)
+
+
+def start_servos(bus, layout: ServoLayout, command_mode: str, firmware_registers: np.ndarray | None,
+                 q_start: np.ndarray, tolerance_deg: float = 5.0) -> tuple[Measurement, dict]:
+    """The whole start-up (with ``patient`` timeouts); returns the first measurement and the registers written."""
+    with patient(bus):
+        check_servos(bus, layout)
+        written = configure_registers(bus, layout, command_mode, firmware_registers)
+        m = read_measurement(bus, layout)
+        if not math.isinf(tolerance_deg):
+            check_start_pose(m, layout, q_start, tolerance_deg)
+        torque_on(bus, layout, m, command_mode)
+    return m, written

@@ -1,0 +1,278 @@
+"""The servo bus as a Drake LeafSystem: each bus period one SYNC_WRITE of the commands, one BULK_READ of the
+measurements, converted between SI and raw register units here, at the edge (``models.control_table``).
+
+All blocking I/O of the servo bus happens in one place, ``ServoBusSystem._cycle`` (a periodic discrete update),
+with the bus client's timeout on every read. The measurements live in the context's discrete state (so the
+outputs depend on state only and the controller's feedback has no algebraic loop), with the cycle's time stamp,
+validity and counters. A guard trip, a servo error bit, a port that vanishes or the watchdog turn torque off at
+once and end the simulation with ``EventStatus.ReachedTermination``; the ``Trip`` is kept in ``self.trip``.
+
+Command modes: ``position`` writes ``goal_position`` (rad -> counts), ``current`` writes ``goal_torque``
+(A -> 4.5 mA units, bit 10 = direction; MX-64/106 torque mode). MX Protocol 1.0 firmware takes no voltage
+command, so voltage-mode schemes (``digital_pid``) cannot drive the servos.
+"""
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
+
+from hardware_interface.safety import Guards, HardwareSettings, Trip, Watchdog
+from models import control_table as ct
+from models.configurations import locked_angle
+from models.parameters import JOINT_NAMES, ArmParameters, servo_catalog, servo_ids
+
+BUS_COMMAND_MODES = ("position", "current")
+READ_NAMES = ("present_position", "present_speed", "present_load", "present_voltage", "present_temperature")
+"""Registers every servo reports each cycle (one contiguous block, addresses 36-43)."""
+CURRENT_NAME = "current"
+"""Added on servos that have it (MX-64/106); the block then spans addresses 36-69."""
+AUX_FIELDS = ("stamp", "valid", "cycles", "missed_in_row", "missed_total")
+"""The status group of the bus system's discrete state: run time of the last cycle, whether it was valid,
+cycles run, cycles in a row without a valid status, all such cycles."""
+
+
+@dataclass
+class ServoLayout:
+    """Which servo drives which joint, and what the servos of locked joints do (``models.parameters``)."""
+
+    joint_names: list[str]
+    """Active joints in the controller's order."""
+    ids: list[int]
+    """Bus IDs of the active joints' servos, in ``joint_names`` order."""
+    held: dict[int, float] = field(default_factory=dict)
+    """Bus ID -> locked angle (rad) of each locked joint whose servo holds it (``when_locked: hold``)."""
+    unpowered: list[int] = field(default_factory=list)
+    """Bus IDs of locked joints' servos that stay with torque off (``when_locked: unpowered``)."""
+    model_numbers: dict[int, int] = field(default_factory=dict)
+    """Bus ID -> expected model number (from each joint's servo in the parameters)."""
+    joint_of: dict[int, str] = field(default_factory=dict)
+    """Bus ID -> joint name, all joints."""
+    stall_current: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    lower: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    upper: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+    @property
+    def powered(self) -> list[int]:
+        """IDs whose torque goes on: the active joints', then the held locked joints'."""
+        return list(self.ids) + list(self.held)
+
+    @property
+    def all_ids(self) -> list[int]:
+        return list(self.ids) + list(self.held) + list(self.unpowered)
+
+    def has_current(self, servo_id: int) -> bool:
+        return ct.register(CURRENT_NAME).on(self.model_numbers[servo_id])
+
+
+def servo_layout(params: ArmParameters, joint_names: list[str]) -> ServoLayout:
+    """The layout of ``params`` for the active ``joint_names`` (the plan's order)."""
+    ids = servo_ids(params)
+    catalog = servo_catalog()
+    joints = dict(zip(JOINT_NAMES, params.joints))
+    layout = ServoLayout(joint_names=list(joint_names), ids=[ids[j] for j in joint_names])
+    for name in JOINT_NAMES:
+        layout.model_numbers[ids[name]] = catalog[joints[name].servo].model_number
+        layout.joint_of[ids[name]] = name
+        if name in joint_names:
+            continue
+        angle = locked_angle(params, name)
+        if joints[name].when_locked == "hold":
+            layout.held[ids[name]] = 0.0 if angle is None else float(angle)
+        else:
+            layout.unpowered.append(ids[name])
+    layout.stall_current = np.array([catalog[joints[j].servo].stall_current for j in joint_names])
+    layout.lower = np.array([joints[j].lower_limit for j in joint_names])
+    layout.upper = np.array([joints[j].upper_limit for j in joint_names])
+    return layout
+
+
+def position_command_raw(q: np.ndarray) -> np.ndarray:
+    """Goal positions in rad to goal_position registers (rounded, clipped to 0..4095)."""
+    return np.clip(np.rint(ct.rad_to_counts(np.asarray(q, dtype=float))), 0, ct.ENCODER_COUNTS_PER_REV - 1)
+
+
+def current_command_raw(i: np.ndarray) -> list[int]:
+    """Goal currents in A to goal_torque registers (4.5 mA units, bit 10 = direction, magnitude <= 1023)."""
+    return [ct.amps_to_goal_torque(float(x)) for x in np.asarray(i, dtype=float)]
+
+
+@dataclass
+class Measurement:
+    """One cycle's measurements of the active joints in SI (NaN where a servo has no such register)."""
+
+    q: np.ndarray
+    qd: np.ndarray
+    current: np.ndarray
+    voltage: np.ndarray
+    temperature: np.ndarray
+    load: np.ndarray
+
+
+def measurement_from_raw(layout: ServoLayout, data: dict) -> Measurement:
+    """SI measurements of the active joints from a BULK_READ answer ``{id: {name: raw}}``."""
+    n = len(layout.ids)
+    m = Measurement(*(np.full(n, np.nan) for _ in range(6)))
+    for k, sid in enumerate(layout.ids):
+        regs = data[sid]
+        m.q[k] = ct.counts_to_rad(regs["present_position"])
+        m.qd[k] = ct.speed_to_rad_s(regs["present_speed"])
+        m.load[k] = ct.load_to_fraction(regs["present_load"])
+        m.voltage[k] = ct.voltage_to_volts(regs["present_voltage"])
+        m.temperature[k] = float(regs["present_temperature"])
+        if CURRENT_NAME in regs:
+            m.current[k] = ct.current_to_amps(regs[CURRENT_NAME])
+    return m
+
+
+def read_request(layout: ServoLayout, current: bool = True) -> dict[int, list[str]]:
+    """The BULK_READ request: every powered servo's status block (its error bits reveal faults of held servos);
+    the current register (which stretches the block from 8 to 34 bytes) only of the active joints' servos, and
+    only with ``current``."""
+    return {sid: list(READ_NAMES) + ([CURRENT_NAME] if current and sid in layout.ids and layout.has_current(sid)
+                                     else []) for sid in layout.powered}
+
+
+class ServoBusSystem(LeafSystem):
+    """Input ``arm.command`` (rad or A per active joint); outputs ``arm.position_measured``,
+    ``arm.velocity_estimated``, ``arm.current_measured`` and ``bus.status`` (``AUX_FIELDS``), all from state."""
+
+    def __init__(self, bus, layout: ServoLayout, command_mode: str, period_s: float, settings: HardwareSettings,
+                 air_supply_s: float, timing=None) -> None:
+        super().__init__()
+        if command_mode not in BUS_COMMAND_MODES:
+            raise ValueError(f"bus command mode must be one of {BUS_COMMAND_MODES}, got {command_mode}")
+        n = len(layout.ids)
+        self.bus, self.layout, self.command_mode, self.period_s = bus, layout, command_mode, period_s
+        self.settings = settings
+        self.guards = Guards(layout.joint_names, layout.lower, layout.upper, layout.stall_current, settings,
+                             period_s, air_supply_s)
+        self.watchdog = Watchdog(settings.watchdog_periods)
+        self.timing = timing
+        """A ``hardware_interface.timing.CsvRows`` of ``TIMING_COLUMNS``, or None."""
+        self.trip: Trip | None = None
+        self.trip_wall: float | None = None
+        self.torque_off_wall: float | None = None
+        """time.monotonic() when torque was switched off after a trip (None: not yet)."""
+        self.last_measurement: Measurement | None = None
+        self.held_goal = {sid: int(position_command_raw([a])[0]) for sid, a in layout.held.items()}
+        self._request = read_request(layout, settings.read_current)
+        self._wall0: float | None = None
+        self._last_valid_wall = 0.0
+        self._last_start: float | None = None
+        self.DeclareVectorInputPort("arm.command", BasicVector(n))
+        self._q = self.DeclareDiscreteState(n)
+        self._qd = self.DeclareDiscreteState(n)
+        self._i = self.DeclareDiscreteState(n)
+        self._aux = self.DeclareDiscreteState(len(AUX_FIELDS))
+        self.DeclareStateOutputPort("arm.position_measured", self._q)
+        self.DeclareStateOutputPort("arm.velocity_estimated", self._qd)
+        self.DeclareStateOutputPort("arm.current_measured", self._i)
+        self.DeclareStateOutputPort("bus.status", self._aux)
+        self.DeclarePeriodicDiscreteUpdateEvent(period_s, 0.0, self._cycle)
+
+    # --- state --------------------------------------------------------------------------------------------
+
+    def set_measurement(self, context, m: Measurement, t: float = 0.0) -> None:
+        """Start the state at the start-up read ``m`` (call on the system's context before simulating)."""
+        context.SetDiscreteState(self._q, m.q)
+        context.SetDiscreteState(self._qd, m.qd)
+        context.SetDiscreteState(self._i, m.current)  # NaN where not measured
+        context.SetDiscreteState(self._aux, [t, 1.0, 0.0, 0.0, 0.0])
+        self.last_measurement = m
+
+    @property
+    def first_cycle_monotonic(self) -> float | None:
+        """time.monotonic() at the start of the first cycle (timing.csv's ``start_s`` counts from it)."""
+        return self._wall0
+
+    def status(self, context) -> dict:
+        return dict(zip(AUX_FIELDS, context.get_discrete_state(self._aux).value()))
+
+    # --- the cycle ------------------------------------------------------------------------------------------
+
+    def _write_commands(self, command: np.ndarray) -> None:
+        ids = self.layout.ids
+        if self.command_mode == "position":
+            raw = dict(zip(ids, (int(v) for v in position_command_raw(command))))
+            raw.update(self.held_goal)
+            self.bus.sync_write("goal_position", raw)
+        else:
+            self.bus.sync_write("goal_torque", dict(zip(ids, current_command_raw(command))))
+
+    def _stats(self) -> tuple[int, int, int]:
+        s = self.bus.stats
+        get = (lambda k: s.get(k, 0)) if isinstance(s, dict) else (lambda k: getattr(s, k, 0))
+        return int(get("retries")), int(get("timeouts")), int(get("checksum_errors"))
+
+    def _stop(self, trip: Trip) -> EventStatus:
+        """Torque off on every servo now (best effort, never raises), then end the simulation."""
+        self.trip, self.trip_wall = trip, time.monotonic()
+        try:
+            self.bus.torque_off_all(self.layout.all_ids)
+        finally:
+            self.torque_off_wall = time.monotonic()
+        return EventStatus.ReachedTermination(self, f"{trip.kind}: {trip.detail}")
+
+    def _cycle(self, context, discrete_state):
+        from hardware_interface.errors import BusTimeout, ChecksumError, PortGone, ServoError
+
+        if self.trip is not None:  # stopped already (the simulator was advanced again)
+            return EventStatus.ReachedTermination(self, f"{self.trip.kind}: {self.trip.detail}")
+        t = context.get_time()
+        command = self.get_input_port(0).Eval(context)
+        aux = context.get_discrete_state(self._aux).value().copy()
+        start = time.monotonic()
+        if self._wall0 is None:
+            self._wall0 = self._last_valid_wall = start
+        period = np.nan if self._last_start is None else start - self._last_start
+        self._last_start = start
+        before = self._stats()
+        write_s = read_s = np.nan
+        status = EventStatus.Succeeded()
+        measurement = None
+        try:
+            if self.command_mode == "position":
+                trip = self.guards.check(t, context.get_discrete_state(self._q).value(),
+                                         context.get_discrete_state(self._qd).value(), None, q_goal=command)
+                if trip is not None:  # a goal beyond the guarded range is never sent
+                    status = self._stop(trip)
+            if self.trip is None:
+                self._write_commands(command)
+                write_s = time.monotonic() - start
+                measurement = measurement_from_raw(self.layout, self.bus.bulk_read(self._request))
+                read_s = time.monotonic() - start - write_s
+        except (BusTimeout, ChecksumError) as e:
+            # No valid status for watchdog_periods bus cycles in a row. (Counted in cycles, not wall-clock time: a
+            # cycle that waits out a timeout and a retry lasts longer than a period, and one transient failure
+            # after it must not stop the run.)
+            silent_s = time.monotonic() - self._last_valid_wall
+            if self.watchdog.miss():
+                status = self._stop(Trip("watchdog", f"no valid status for {self.watchdog.missed} bus cycles, "
+                                                     f"{1000 * silent_s:.0f} ms (last: {e})", t))
+        except ServoError as e:
+            if isinstance(getattr(e, "result", None), dict) and all(i in e.result for i in self.layout.ids):
+                measurement = measurement_from_raw(self.layout, e.result)  # the cycle's reads are still good
+            status = self._stop(Trip("servo_error", str(e), t))
+        except PortGone as e:
+            status = self._stop(Trip("port_gone", str(e), t))
+        after = self._stats()
+        valid = measurement is not None
+        aux[0], aux[1], aux[2] = t, float(valid), aux[2] + 1
+        if valid:
+            self.watchdog.valid()
+            self._last_valid_wall = time.monotonic()
+            self.last_measurement = measurement
+            discrete_state.set_value(self._q, measurement.q)
+            discrete_state.set_value(self._qd, measurement.qd)
+            discrete_state.set_value(self._i, measurement.current)
+            trip = self.guards.check(t, measurement.q, measurement.qd, np.nan_to_num(measurement.current))
+            if trip is not None and self.trip is None:
+                status = self._stop(trip)
+        aux[3], aux[4] = self.watchdog.missed, self.watchdog.total_missed
+        discrete_state.set_value(self._aux, aux)
+        if self.timing is not None:
+            self.timing.append((t, int(aux[2]) - 1, start - self._wall0, write_s, read_s, period,
+                                *(a - b for a, b in zip(after, before)), int(valid)))
+        return status

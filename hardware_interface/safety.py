@@ -1,0 +1,149 @@
+"""Safety guards of a hardware run as plain logic: joint limits, current limit, air supply, watchdogs.
+
+No I/O here: the bus system (``hardware_interface.bus_system``) feeds each bus cycle's measurements to
+``Guards.check`` and stops the run (torque off, then the simulator's termination) on the first ``Trip``.
+Each guard trips *before* its limit is reached:
+
+- joint limit: the measured angle extrapolated ``lookahead_periods`` bus periods ahead at the measured speed,
+  or the commanded goal position, comes within ``joint_margin_deg`` of a joint limit
+  (``models.parameters.JointParameters.lower_limit/upper_limit``);
+- current limit: the measured current magnitude exceeds ``current_limit_fraction`` of the servo's stall current
+  (ROBOTIS e-manual specifications, in ``models.parameters.servo_catalog``) for ``current_limit_periods`` bus
+  cycles in a row;
+- air supply: the run time reaches the tank's operating time (paper section 2.2, "up to 2 minutes",
+  ``BaseParameters.air_supply_s``) less ``air_supply_reserve_s``, so the base never settles on the glass
+  while the arm moves;
+- watchdog: ``watchdog_periods`` bus cycles in a row without a valid status (a timeout or a checksum error
+  after the bounded retries);
+- IMU watchdog: with an IMU link, no frame from an IMU for ``imu_timeout_s``.
+"""
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from models.constraints import checked, integer, non_negative, positive
+
+
+@dataclass
+class HardwareSettings:
+    """What a hardware run needs beyond a simulation scenario: bus timing, retries and the guards' margins."""
+
+    bus_timeout_s: float = checked(0.005, positive())
+    """s to wait for a status packet beyond its own wire time (the bus client adds that). 5 ms covers a USB
+    adapter's 1 ms latency timer and a loaded PC; a silent servo then costs about one 10 ms bus period per cycle
+    (the timeout and one retry)."""
+    retries: int = checked(1, integer(0, 5))
+    """Retries of an instruction after a timeout or checksum error, within one bus cycle; each is counted."""
+    watchdog_periods: int = checked(2, integer(1, 100))
+    """Bus cycles in a row without a valid status that stop the run (2: torque off at most three periods after
+    the fault began)."""
+    joint_margin_deg: float = checked(2.0, non_negative())
+    """deg kept between any joint and its limit."""
+    lookahead_periods: float = checked(2.0, non_negative())
+    """Bus periods ahead the joint-limit guard extrapolates the measured angle at the measured speed."""
+    current_limit_fraction: float = checked(0.9, positive())
+    """Share of the servo's stall current (e-manual) above which the run stops."""
+    current_limit_periods: int = checked(3, integer(1, 1000))
+    """Bus cycles in a row a current must stay above the limit to stop the run: the limit guards the motor
+    against sustained overload (heating), not the single-sample spikes a goal step gives the present current."""
+    air_supply_reserve_s: float = checked(2.0, non_negative())
+    """s before the air tank runs out at which the run stops."""
+    imu_timeout_s: float = checked(0.1, positive())
+    """s without a frame from an IMU (when an IMU port is given) that stop the run: ten frames at 100 Hz, so a
+    lossy XBee link (a fifth of the frames lost) trips it about once in 10^7 frames."""
+    read_current: bool = True
+    """Read the current register (addresses 68-69) each cycle. It stretches each active servo's BULK_READ block
+    from 8 to 34 bytes (about 0.26 ms more per servo at 1 Mbps); without it ``arm.current_measured`` is NaN and
+    the current guard is off."""
+    start_tolerance_deg: float = checked(5.0, positive())
+    """deg the measured start pose may differ from the plan's start before torque goes on."""
+
+
+@dataclass
+class Trip:
+    """Why a guard stopped the run."""
+
+    kind: str
+    """joint_limit | current_limit | air_supply | watchdog | imu_watchdog | servo_error | port_gone | ..."""
+    detail: str
+    t: float
+    """s, run time of the bus cycle that tripped."""
+
+    def as_dict(self) -> dict:
+        return {"kind": self.kind, "detail": self.detail, "t": self.t}
+
+
+class Watchdog:
+    """Counts bus cycles in a row without a valid status; trips at ``periods``."""
+
+    def __init__(self, periods: int) -> None:
+        if periods < 1:
+            raise ValueError("watchdog periods must be at least 1")
+        self.periods = periods
+        self.missed = 0
+        self.total_missed = 0
+
+    def valid(self) -> None:
+        self.missed = 0
+
+    def miss(self) -> bool:
+        """One cycle without a valid status; True once ``periods`` have been missed in a row."""
+        self.missed += 1
+        self.total_missed += 1
+        return self.tripped
+
+    @property
+    def tripped(self) -> bool:
+        return self.missed >= self.periods
+
+
+class Guards:
+    """The joint-limit, current-limit and air-supply guards of one run over its active joints."""
+
+    def __init__(self, joint_names: list[str], lower: np.ndarray, upper: np.ndarray, stall_current: np.ndarray,
+                 settings: HardwareSettings, bus_period_s: float, air_supply_s: float) -> None:
+        self.joint_names = list(joint_names)
+        margin = math.radians(settings.joint_margin_deg)
+        self.lower = np.asarray(lower, dtype=float) + margin
+        self.upper = np.asarray(upper, dtype=float) - margin
+        if np.any(self.lower >= self.upper):
+            bad = self.joint_names[int(np.argmax(self.lower >= self.upper))]
+            raise ValueError(f"{bad}: joint margin leaves no range")
+        self.current_limit = settings.current_limit_fraction * np.asarray(stall_current, dtype=float)
+        self.current_periods = settings.current_limit_periods
+        self.over_current = np.zeros(len(self.joint_names), dtype=int)
+        self.lookahead_s = settings.lookahead_periods * bus_period_s
+        self.stop_time = air_supply_s - settings.air_supply_reserve_s
+
+    def check(self, t: float, q: np.ndarray, qd: np.ndarray, current: np.ndarray | None,
+              q_goal: np.ndarray | None = None) -> Trip | None:
+        """The first guard that trips at run time ``t`` with these measurements (SI), or None.
+
+        Call it once per bus cycle with the cycle's ``current`` (it counts cycles over the current limit);
+        ``current`` None skips the current guard (e.g. to check a goal before it is sent)."""
+        if t >= self.stop_time:
+            return Trip("air_supply", f"run time {t:.2f} s reached the air supply's {self.stop_time:.1f} s "
+                                      "(tank time less the reserve)", t)
+        q = np.asarray(q, dtype=float)
+        ahead = q + np.asarray(qd, dtype=float) * self.lookahead_s
+        for label, values in (("measured angle ahead", ahead), ("measured angle", q), ("goal position", q_goal)):
+            if values is None:
+                continue
+            values = np.asarray(values, dtype=float)
+            out = (values < self.lower) | (values > self.upper)
+            if np.any(out):
+                i = int(np.argmax(out))
+                return Trip("joint_limit", f"{self.joint_names[i]}: {label} {math.degrees(values[i]):.2f} deg "
+                                           f"outside the guarded range [{math.degrees(self.lower[i]):.2f}, "
+                                           f"{math.degrees(self.upper[i]):.2f}] deg", t)
+        if current is None:
+            return None
+        over = np.abs(np.asarray(current, dtype=float)) > self.current_limit
+        self.over_current = np.where(over, self.over_current + 1, 0)
+        if np.any(self.over_current >= self.current_periods):
+            i = int(np.argmax(self.over_current >= self.current_periods))
+            return Trip("current_limit", f"{self.joint_names[i]}: current {abs(current[i]):.3f} A above the limit "
+                                         f"{self.current_limit[i]:.3f} A for {self.current_periods} bus periods", t)
+        return None

@@ -1,0 +1,70 @@
+"""``idse hardware run SCENARIO --port PORT [--imu-port P] [--baud B] [--both] --out DIR [--set k=v]``."""
+
+import argparse
+import json
+
+NAME = "run"
+HELP = ("run a scenario on the arm's servos (or the emulator) with the simulation's controller; --both runs the "
+        "simulation beside it from the same controller (IDSE mode)")
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The command-line options of this action."""
+    p.add_argument("scenario", help="scenario YAML file (see scenarios/); hardware.* fields set the bus and guards")
+    p.add_argument("--port", required=True, help="servo bus: a device path (/dev/ttyUSB0, a pty) or a pyserial URL "
+                                                 "(socket://127.0.0.1:PORT)")
+    p.add_argument("--imu-port", default=None, help="IMU link (XBee) port; without it the IMU outputs are NaN")
+    p.add_argument("--baud", type=int, default=None,
+                   help="bus baud rate (default: the scenario's instrumentation.bus.baud_rate, 1000000)")
+    p.add_argument("--both", action="store_true",
+                   help="IDSE mode: run the simulation beside the hardware from the same controller, one log")
+    p.add_argument("--out", required=True, help="output folder (created if needed)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a scenario field by its dotted path, e.g. --set duration_s=2 (repeatable)")
+    p.add_argument("--json", action="store_true", help="print summary.json to stdout")
+    p.add_argument("--quiet", action="store_true", help="no progress line")
+
+
+def format_summary(summary: dict, out: str, files) -> str:
+    lines = [f"{summary['scenario']} on hardware ({summary['mode']}): {summary['config']}, joints "
+             f"{', '.join(summary['joints'])}, {summary['scheme']}: {summary['status']}"]
+    if summary.get("stopped_by"):
+        stop = summary["stopped_by"]
+        lines.append(f"  stopped by {stop['kind']} at t = {stop.get('t', 0.0):.3f} s: {stop['detail']}")
+    if "joint_tracking_error_rms_deg" in summary:
+        lines.append(f"  joint error        {summary['joint_tracking_error_rms_deg']:8.3f} deg rms (hardware)")
+    if "simulation" in summary:
+        lines.append(f"  joint error        {summary['simulation']['joint_tracking_error_rms_deg']:8.3f} deg rms "
+                     "(simulation)")
+    bus = summary["bus"]
+    if "rate_hz" in bus:
+        lines.append(f"  bus loop           {bus['rate_hz']:8.1f} Hz, p99 period jitter "
+                     f"{bus['jitter_p99_s'] * 1000:.2f} ms, {bus['invalid_cycles']} invalid of {bus['cycles']} "
+                     f"cycles, {bus['retries']} retries")
+    lines.append(f"  wrote {len(files)} files to {out}")
+    return "\n".join(lines)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the action; returns the exit status (0 done, 1 stopped by a guard or fault, 130 interrupted)."""
+    import sys
+
+    from diagrams.scenario import load_scenario
+    from idse.hardware_run import execute_hardware_run
+    from models.errors import IdseError
+
+    scenario = load_scenario(args.scenario, args.overrides)
+    baud = args.baud if args.baud is not None else scenario.instrumentation.bus.baud_rate
+    if baud <= 0:
+        raise IdseError(f"--baud: must be positive, got {baud}")
+    status, summary, files = execute_hardware_run(scenario, args.out, args.port, baud, args.imu_port, args.both,
+                                                  progress=not args.quiet)
+    if args.json:
+        print(json.dumps(summary, indent=2, default=float))
+    else:
+        print(format_summary(summary, args.out, files))
+    if status:
+        stop = summary.get("stopped_by") or {}
+        print(f"idse hardware run: {summary['status']}: {stop.get('kind', '')}: {stop.get('detail', '')}",
+              file=sys.stderr)
+    return status

@@ -1,0 +1,107 @@
+"""Test helpers: the emulator in this process on real ptys, ``idse hardware run`` against it in a subprocess, and
+a watcher thread that time-stamps what the emulated servos see (CLOCK_MONOTONIC, shared with the subprocess)."""
+
+import json
+import os
+import subprocess
+import threading
+import time
+from pathlib import Path
+
+from tests.conftest import IDSE, REPO
+
+CASE_STUDY = str(REPO / "scenarios" / "case_study.yaml")
+GAINS = ["controller.gains.kp=[72.55,56.91]", "controller.gains.ki=[5.80,4.49]", "controller.gains.kd=[2.50,2.18]"]
+"""The case study's tuned gains (``idse tune scenarios/case_study.yaml``), given so each run skips the tuner."""
+FAST = ["outputs.replay=false", "outputs.plots=false", "outputs.diagram_svg=false"]
+PERIOD = 0.01
+"""s, the scenario's bus period."""
+TOLERANT = ["hardware.watchdog_periods=5", "hardware.retries=2"]
+"""For runs whose claim is not about the watchdog: a test machine loaded by other work can starve the in-process
+emulator for a few milliseconds, which the default watchdog (2 periods, 1 retry) would rightly call a fault."""
+
+
+def emulator_for(overrides=(), faults=()):
+    """An Emulator of the case-study arm (started), and the scenario it emulates."""
+    from diagrams.scenario import load_scenario
+    from emulator import Emulator
+    from models.configurations import load_parameters
+
+    scenario = load_scenario(CASE_STUDY, [*GAINS, *overrides])
+    emu = Emulator(scenario, load_parameters(scenario.config), faults=list(faults))
+    emu.start()
+    return emu
+
+
+def powered_ids(emu) -> list[int]:
+    return [sid for sid, s in emu.bank.servos.items() if not s.locked or s.get("torque_enable")]
+
+
+def torque(emu, ids) -> list[int]:
+    with emu.bank.lock:
+        return [emu.bank.servos[i].get("torque_enable") for i in ids]
+
+
+class Watch:
+    """Poll the emulator every 0.5 ms: when the run put torque on every powered servo, and when it went off."""
+
+    def __init__(self, emu, ids) -> None:
+        self.emu, self.ids = emu, list(ids)
+        self.on_at = self.off_at = None
+        self.marks: dict[str, float] = {}
+        self._checks: dict[str, object] = {}
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def when(self, name: str, predicate) -> None:
+        """Time-stamp the first poll at which ``predicate(emu)`` holds, as ``marks[name]``."""
+        self._checks[name] = predicate
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            now = time.monotonic()
+            states = torque(self.emu, self.ids)
+            if self.on_at is None and all(states):
+                self.on_at = now
+            if self.on_at is not None and self.off_at is None and not any(states):
+                self.off_at = now
+            for name, check in list(self._checks.items()):
+                if name not in self.marks and check(self.emu):
+                    self.marks[name] = now
+            time.sleep(0.0005)
+
+    def wait_on(self, timeout: float = 60.0) -> float:
+        end = time.monotonic() + timeout
+        while self.on_at is None:
+            if time.monotonic() > end:
+                raise AssertionError("the run never put torque on")
+            time.sleep(0.005)
+        return self.on_at
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+
+
+def start_run(emu, out: Path, *args: str, duration: float = 2.0, imu: bool = True,
+              overrides=(), tolerant: bool = True) -> subprocess.Popen:
+    """``idse hardware run`` of the case study on the emulator's ports (a subprocess); ``tolerant`` adds
+    ``TOLERANT`` (off for the claims about the watchdog, which then runs with its defaults)."""
+    cmd = [str(IDSE), "hardware", "run", CASE_STUDY, "--port", emu.ports.bus, "--out", str(out), "--quiet"]
+    if imu:
+        cmd += ["--imu-port", emu.ports.imu]
+    for item in [*GAINS, *FAST, *(TOLERANT if tolerant else ()), f"duration_s={duration}", *overrides]:
+        cmd += ["--set", item]
+    env = dict(os.environ, PYTHONUNBUFFERED="1", MPLBACKEND="Agg")
+    return subprocess.Popen([*cmd, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO,
+                            env=env)
+
+
+def finish(proc: subprocess.Popen, timeout: float = 90.0) -> tuple[int, str, str]:
+    out, err = proc.communicate(timeout=timeout)
+    return proc.returncode, out, err
+
+
+def read_json(path: Path) -> dict:
+    return json.loads(Path(path).read_text())
