@@ -1,9 +1,11 @@
 #!/usr/bin/env bash
-# Debian packages the product uses when they are there: Graphviz's `dot` (diagram.svg) and EGL/Mesa (headless
-# VTK rendering of the overhead camera). Installed when this is Debian and we are root; otherwise this says what
-# is missing and goes on: the product then writes diagram.dot and reports rendering as unavailable.
+# Debian packages the product uses when they are there: Graphviz's `dot` (diagram.svg), EGL/Mesa (headless
+# VTK rendering of the overhead camera) and the AVR toolchain with the Arduino core (the test suite compile-checks
+# the IMU relay sketch in hardware_interface/firmware/). Installed when this is Debian and we are root; otherwise
+# this says what is missing and goes on: the product then writes diagram.dot and reports rendering as unavailable
+# (and the sketch's compile check is skipped).
 set -u
-PACKAGES=(graphviz libegl1 libgl1-mesa-dri)
+PACKAGES=(graphviz libegl1 libgl1-mesa-dri gcc-avr avr-libc arduino-core-avr)
 missing=()
 if command -v dpkg >/dev/null 2>&1; then
   for p in "${PACKAGES[@]}"; do dpkg -s "$p" >/dev/null 2>&1 || missing+=("$p"); done

@@ -33,10 +33,10 @@ from pydrake.symbolic import MakeVectorVariable, if_then_else, logical_and, logi
 from pydrake.symbolic import max as smax
 from pydrake.symbolic import min as smin
 from pydrake.systems.framework import BasicVector, Diagram, DiagramBuilder, LeafSystem
-from pydrake.systems.primitives import Multiplexer, PassThrough, SymbolicVectorSystem
+from pydrake.systems.primitives import MatrixGain, Multiplexer, PassThrough, SymbolicVectorSystem, ZeroOrderHold
 
+from models.control_table import firmware_gain_to_si, gains_from_registers, registers_from_gains, si_gain_to_firmware
 from models.errors import IdseError
-from models.units import firmware_gain_to_si, gains_from_registers, registers_from_gains, si_gain_to_firmware
 
 COMMAND_MODES = ("voltage", "position", "current")
 INPUT_NAMES = ("q_ref", "qd_ref", "arm.position_measured", "arm.velocity_estimated")
@@ -87,17 +87,18 @@ class DigitalPid(Diagram):
     filter d_k = a d_(k-1) + (1 - a) v_k, a = Tf / (Tf + T). Integral by backward Euler, x_k = x_(k-1) + Ki T e_k,
     with anti-windup ("clamping": no integration while the output saturates in the error's direction;
     "back_calculation": x_k += T (u_sat - u) / Tt; "none"). The output saturates at +-supply_voltage and is held
-    between samples (the first sample is at t = 0).
+    between samples (the first sample is at t = ``offset``, then every ``period``).
 
-    Evaluated in C++: one discrete ``SymbolicVectorSystem`` for all joints (state [integral (V), filtered
-    derivative signal (rad/s), held command (V)] per joint) behind a ``Multiplexer`` of the four inputs.
+    Evaluated in C++: one ``SymbolicVectorSystem`` for all joints computing the next state [integral (V), filtered
+    derivative signal (rad/s), held command (V)] per joint from the four inputs and the present state, which a
+    ``ZeroOrderHold`` (period T, first sample at ``offset``) holds and feeds back.
     """
 
     command_mode = "voltage"
 
     def __init__(self, kp, ki, kd, period: float = 1e-3, supply_voltage=12.0, derivative_filter_s: float = 0.0,
                  anti_windup: str = "clamping", back_calculation_time_s: float = 0.05,
-                 derivative_reference_weight: float = 0.0):
+                 derivative_reference_weight: float = 0.0, offset: float = 0.0):
         super().__init__()
         kp_arr = _vector("kp", kp)
         n = self.n = kp_arr.size
@@ -113,7 +114,10 @@ class DigitalPid(Diagram):
             raise IdseError(f"anti_windup: must be 'clamping', 'back_calculation' or 'none', got {anti_windup!r}")
         if not back_calculation_time_s > 0:
             raise IdseError(f"back_calculation_time_s: must be positive, got {back_calculation_time_s!r}")
+        if isinstance(offset, bool) or not (isinstance(offset, (int, float)) and offset >= 0):
+            raise IdseError(f"offset: must be zero or a positive number of seconds, got {offset!r}")
         self.period = T = float(period)
+        self.offset = float(offset)
         self.derivative_filter_s = float(derivative_filter_s)
         self.anti_windup = anti_windup
         self.back_calculation_time_s = tt = float(back_calculation_time_s)
@@ -142,13 +146,18 @@ class DigitalPid(Diagram):
             next_d.append(d)
             next_u.append(_clip(float(self.kp[j]) * e + i_new - float(self.kd[j]) * d, vmax))
         builder = DiagramBuilder()
-        self._pid = builder.AddNamedSystem("digital_pid", SymbolicVectorSystem(
-            state=x, input=u, output=x[2 * n:], dynamics=next_integral + next_d + next_u, time_period=T))
-        mux = builder.AddNamedSystem("inputs", Multiplexer([n, n, n, n]))
-        builder.Connect(mux.get_output_port(), self._pid.get_input_port())
+        step = builder.AddNamedSystem("pid_step", SymbolicVectorSystem(
+            input=np.concatenate([u, x]), output=next_integral + next_d + next_u))
+        self._pid = builder.AddNamedSystem("digital_pid", ZeroOrderHold(T, 3 * n, self.offset))
+        held = builder.AddNamedSystem("held_command", MatrixGain(np.hstack([np.zeros((n, 2 * n)), np.eye(n)])))
+        mux = builder.AddNamedSystem("inputs", Multiplexer([n, n, n, n, 3 * n]))
+        builder.Connect(mux.get_output_port(), step.get_input_port())
+        builder.Connect(step.get_output_port(), self._pid.get_input_port())
+        builder.Connect(self._pid.get_output_port(), mux.get_input_port(4))
+        builder.Connect(self._pid.get_output_port(), held.get_input_port())
         for k, name in enumerate(INPUT_NAMES):
             builder.ExportInput(mux.get_input_port(k), name)
-        builder.ExportOutput(self._pid.get_output_port(), OUTPUT_NAME)
+        builder.ExportOutput(held.get_output_port(), OUTPUT_NAME)
         builder.BuildInto(self)
         self.set_name("digital_pid")
 
@@ -167,7 +176,7 @@ def firmware_registers_from_si(kp, ki, kd, supply_voltage=12.0) -> tuple[np.ndar
     """MX P/I/D registers (rounded, clipped to 0..254) of SI gains, the SI gains they realize, and the error.
 
     SI gains (V/rad, V/(rad s), V s/rad) convert to firmware units (PWM per encoder count, ...) with
-    ``models.units.si_gain_to_firmware``, then to registers with ``models.units.registers_from_gains``.
+    ``models.control_table.si_gain_to_firmware``, then to registers with ``models.control_table.registers_from_gains``.
     Returns (registers (n, 3) int, realized SI gains (n, 3), relative error (n, 3); inf where a gain is 0 but
     its register is not).
     """
@@ -254,13 +263,14 @@ class ComputedTorque(ControllerPorts):
     ``base="fixed"`` uses the fixed-base approximation tau = M_mm a + h_m instead. The optional input ``qdd_ref``
     defaults to zero. ``extra_damping`` (N m s/rad per joint) is compensated on top of the joints' viscous
     friction, e.g. if a station keeps back-EMF damping on the joints in torque mode. The command is the current
-    tau / (eta N Kt), clipped at ``current_limit`` (default the servo's stall current).
+    tau / (eta N Kt), clipped at ``current_limit`` (default the servo's stall current). It updates every
+    ``period`` from t = ``offset``.
     """
 
     command_mode = "current"
 
     def __init__(self, params, kp, kd, period: float = 1e-3, base: str = "free", current_limit=None,
-                 extra_damping=0.0, use_base_state: bool = False):
+                 extra_damping=0.0, use_base_state: bool = False, offset: float = 0.0):
         from models.parameters import JOINT_NAMES, servo_catalog
         from models.plant import make_plant
 
@@ -271,6 +281,9 @@ class ComputedTorque(ControllerPorts):
             raise IdseError(f"base: must be 'free' or 'fixed', got {base!r}")
         if not (isinstance(period, (int, float)) and period > 0):
             raise IdseError(f"period: must be a positive number of seconds, got {period!r}")
+        if isinstance(offset, bool) or not (isinstance(offset, (int, float)) and offset >= 0):
+            raise IdseError(f"offset: must be zero or a positive number of seconds, got {offset!r}")
+        self.offset = float(offset)
         self.kp = _vector("kp", kp, n)
         self.kd = _vector("kd", kd, n)
         self.period = float(period)
@@ -291,7 +304,7 @@ class ComputedTorque(ControllerPorts):
         self.qdd_ref_port = self.DeclareVectorInputPort("qdd_ref", n)
         self.base_port = self.DeclareVectorInputPort("base.state_estimated", 6) if use_base_state else None
         self._state = self.DeclareDiscreteState(n)
-        self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._update)
+        self.DeclarePeriodicDiscreteUpdateEvent(self.period, self.offset, self._update)
         self.DeclareVectorOutputPort(OUTPUT_NAME, n, self._output, prerequisites_of_calc={self.xd_ticket()})
 
     def joint_torque(self, q: np.ndarray, v: np.ndarray, a: np.ndarray, base_state: np.ndarray | None) -> np.ndarray:

@@ -15,9 +15,9 @@ import numpy as np
 from pydrake.symbolic import if_then_else
 from pydrake.systems.framework import Diagram, DiagramBuilder
 
+from models.control_table import ENCODER_CENTER_COUNT, ENCODER_COUNTS_PER_REV
 from models.errors import IdseError
 from models.parameters import BusParameters, ImuParameters
-from models.units import ENCODER_CENTER_COUNT, ENCODER_COUNTS_PER_REV
 from systems.comm import (
     BlockPorts,
     add_symbolic_block,
@@ -150,7 +150,7 @@ def add_bus_sensors(builder: DiagramBuilder, handles, current, mounts: dict, bus
     ONE symbolic system (same expressions, same sampling instants: identical results, four leaves fewer per plant
     step); otherwise they are added separately.
     """
-    from models.units import CURRENT_A_PER_UNIT
+    from models.control_table import CURRENT_A_PER_UNIT
 
     plant = handles.plant
     n = len(handles.joint_names)
@@ -206,7 +206,7 @@ def add_joint_measurements(builder: DiagramBuilder, joint_state, current, n: int
     Positions: ``JointEncoders`` at the bus period with the measurement delay (12-bit unless ``quantize`` is
     False); speed: their finite difference; current: the present current register (4.5 mA) read likewise.
     """
-    from models.units import CURRENT_A_PER_UNIT
+    from models.control_table import CURRENT_A_PER_UNIT
 
     bus = bus or BusParameters()
     enc = add_joint_encoder_leaves(builder, n, bus.period_s, bus.measurement_delay_samples,

@@ -2,7 +2,7 @@
 
 This is how "PID gains loaded onto the servos" is simulated: the firmware reads its 12-bit encoder, runs
 PWM = Kp e + Ki sum(e dt) + Kd de/dt on the error e in encoder counts (Kp = P/8, Ki = I*1000/2048,
-Kd = D*4/1000, ``models.units.gains_from_registers``), clamps the PWM at the torque limit register (of 1023 =
+Kd = D*4/1000, ``models.control_table.gains_from_registers``), clamps the PWM at the torque limit register (of 1023 =
 full supply) and drives the motor with V = PWM/1023 * supply. In torque (current) mode (MX-64/106 only) the PID
 is bypassed and an ideal inner current loop sets V = R i_goal + Ke N w within the supply.
 
@@ -18,23 +18,26 @@ from collections.abc import Sequence
 
 import numpy as np
 from pydrake.symbolic import if_then_else
+from pydrake.symbolic import max as smax
 from pydrake.symbolic import min as smin
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import MatrixGain
 
-from models.errors import IdseError
-from models.parameters import ServoParameters, ServoRegisters
-from models.units import (
+from models.control_table import (
     CURRENT_A_PER_UNIT,
     ENCODER_CENTER_COUNT,
     ENCODER_COUNTS_PER_REV,
     FIRMWARE_PWM_FULL_SCALE,
+    RAD_S_PER_SPEED_UNIT,
     SIGNED_MAGNITUDE_MAX,
-    SPEED_RPM_PER_UNIT,
     VOLTAGE_V_PER_UNIT,
     gains_from_registers,
-    rpm_to_rad_s,
+    quantize_position,  # noqa: F401 - the register conversions of arrays live in models.control_table
+    signed_magnitude_register,  # noqa: F401
+    signed_magnitude_to_si,  # noqa: F401
 )
+from models.errors import IdseError
+from models.parameters import ServoParameters, ServoRegisters
 from systems.comm import BlockPorts, add_symbolic_block, clip_expression, export_ports, round_expression
 from systems.motor import _connect_torque, motor_expressions
 
@@ -42,7 +45,7 @@ POSITION_MODE = "position"
 TORQUE_MODE = "torque"
 _TWO_PI = 2.0 * np.pi
 _COUNTS_PER_RAD = ENCODER_COUNTS_PER_REV / _TWO_PI
-_RAD_S_PER_SPEED_UNIT = rpm_to_rad_s(SPEED_RPM_PER_UNIT)
+_RAD_S_PER_SPEED_UNIT = RAD_S_PER_SPEED_UNIT
 
 
 def _per_servo(value, n: int, name: str) -> list:
@@ -61,23 +64,6 @@ def counts_expression(counts):
     return clip_expression(round_expression(counts), 0, _MAX_COUNT)
 
 
-def quantize_position(angle: np.ndarray) -> np.ndarray:
-    """Joint angle (rad) to the present position register: rounded to whole counts, clipped to 0..4095."""
-    return np.clip(np.rint(ENCODER_CENTER_COUNT + np.asarray(angle) * _COUNTS_PER_RAD), 0, _MAX_COUNT)
-
-
-def signed_magnitude_register(value: np.ndarray, unit: float) -> np.ndarray:
-    """A signed SI value to the MX 'bit 10 = direction' register (0..1023 CCW/positive, 1024..2047 CW/negative)."""
-    mag = np.minimum(np.rint(np.abs(value) / unit), SIGNED_MAGNITUDE_MAX)
-    return mag + np.where(value < 0, 1024.0, 0.0)
-
-
-def signed_magnitude_to_si(raw: np.ndarray, unit: float) -> np.ndarray:
-    """Inverse of ``signed_magnitude_register``."""
-    raw = np.asarray(raw)
-    return np.where(raw >= 1024, -(raw - 1024), raw) * unit
-
-
 def _signed_magnitude_expression(value, unit: float):
     """Symbolic ``signed_magnitude_register``."""
     mag = smin(round_expression(abs(value) / unit), SIGNED_MAGNITUDE_MAX)
@@ -87,7 +73,7 @@ def _signed_magnitude_expression(value, unit: float):
 class _FirmwareSpec:
     """Validated firmware settings of n servos and the symbolic PID / current loop they define."""
 
-    def __init__(self, servos, registers, modes, goal_units, state_select=None) -> None:
+    def __init__(self, servos, registers, modes, goal_units, state_select=None, register_inputs=False) -> None:
         n = self.n = len(servos)
         if n == 0:
             raise IdseError("servos: needs at least one servo")
@@ -112,34 +98,64 @@ class _FirmwareSpec:
         self.period = next(iter(periods))
         self.servos, self.registers, self.modes, self.goal_units = list(servos), regs, mode_list, goal_units
         self.torque = [m == TORQUE_MODE for m in mode_list]
-        self.inputs = ([("goal_position", n)] if not all(self.torque) else []) + \
-                      ([("goal_current", n)] if any(self.torque) else [])
+        self.register_inputs = register_inputs
+        if register_inputs:  # both goals, and [P, I, D, torque limit, torque mode] of each servo as an input
+            self.inputs = [("goal_position", n), ("goal_current", n)]
+        else:
+            self.inputs = ([("goal_position", n)] if not all(self.torque) else []) + \
+                          ([("goal_current", n)] if any(self.torque) else [])
         self.state_spec = ("joint_state", 2 * n) if state_select is None else ("joint_state", *state_select)
         self.inputs.append(self.state_spec)
+        if register_inputs:
+            self.inputs.append(("firmware_registers", 5 * n))
+
+    def _settings(self, u, k: int, reg):
+        """(Kp, Ki, Kd, torque limit) of servo k: constants, or expressions of the ``firmware_registers`` input."""
+        if not self.register_inputs:
+            return (*gains_from_registers(reg.p_gain, reg.i_gain, reg.d_gain), float(reg.torque_limit))
+        r = u["firmware_registers"]
+        return (*gains_from_registers(r[5 * k], r[5 * k + 1], r[5 * k + 2]), r[5 * k + 3])
+
+    def _torque_step(self, u, x, k: int, servo, w, cap) -> list:
+        """[integral, previous error, voltage] of servo k in torque mode: V = R i_goal + Ke N w within the supply."""
+        vs = servo.supply_voltage
+        units = clip_expression(round_expression(u["goal_current"][k] / CURRENT_A_PER_UNIT), -cap, cap)
+        v = clip_expression(servo.resistance * CURRENT_A_PER_UNIT * units
+                            + servo.back_emf_constant * servo.gear_ratio * w[k], -vs, vs)
+        return [0.0 * x[k], 0.0 * x[self.n + k], v]
+
+    def _position_step(self, u, x, k: int, servo, kp, ki, kd, lim) -> list:
+        """[integral, previous error, voltage] of servo k in position mode: the PID on the count error."""
+        n, dt = self.n, self.period
+        counts = counts_expression(ENCODER_CENTER_COUNT + u["joint_state"][k] * _COUNTS_PER_RAD)
+        g = u["goal_position"][k]
+        goal = counts_expression(g if self.goal_units == "counts" else ENCODER_CENTER_COUNT + g * _COUNTS_PER_RAD)
+        e = goal - counts
+        if self.register_inputs:
+            ki_safe = smax(ki, 1e-9)
+            integ = if_then_else(ki > 0, clip_expression(x[k] + e * dt, -lim / ki_safe, lim / ki_safe), 0.0)
+        else:
+            integ = clip_expression(x[k] + e * dt, -lim / ki, lim / ki) if ki > 0 else 0.0 * x[k]
+        pwm = clip_expression(kp * e + ki * integ + (kd / dt) * (e - x[n + k]), -lim, lim)
+        return [integ, e, pwm * (servo.supply_voltage / FIRMWARE_PWM_FULL_SCALE)]
 
     def dynamics(self, u, x) -> list:
         """Next firmware state [integral (count s), previous error (count), voltage (V)], 3n expressions."""
-        n, dt = self.n, self.period
-        q, w = u["joint_state"][:n], u["joint_state"][n:]
+        n = self.n
+        w = u["joint_state"][n:]
         dyn: list = [None] * (3 * n)
         for k, (servo, reg) in enumerate(zip(self.servos, self.registers)):
-            vs = servo.supply_voltage
-            if self.torque[k]:
-                cap = float(min(reg.torque_limit, 1023))
-                units = clip_expression(round_expression(u["goal_current"][k] / CURRENT_A_PER_UNIT), -cap, cap)
-                v = clip_expression(servo.resistance * CURRENT_A_PER_UNIT * units
-                                    + servo.back_emf_constant * servo.gear_ratio * w[k], -vs, vs)
-                dyn[k], dyn[n + k], dyn[2 * n + k] = 0.0 * x[k], 0.0 * x[n + k], v
-                continue
-            kp, ki, kd = gains_from_registers(reg.p_gain, reg.i_gain, reg.d_gain)
-            lim = float(reg.torque_limit)
-            counts = counts_expression(ENCODER_CENTER_COUNT + q[k] * _COUNTS_PER_RAD)
-            g = u["goal_position"][k]
-            goal = counts_expression(g if self.goal_units == "counts" else ENCODER_CENTER_COUNT + g * _COUNTS_PER_RAD)
-            e = goal - counts
-            integ = clip_expression(x[k] + e * dt, -lim / ki, lim / ki) if ki > 0 else 0.0 * x[k]
-            pwm = clip_expression(kp * e + ki * integ + (kd / dt) * (e - x[n + k]), -lim, lim)
-            dyn[k], dyn[n + k], dyn[2 * n + k] = integ, e, pwm * (vs / FIRMWARE_PWM_FULL_SCALE)
+            kp, ki, kd, lim = self._settings(u, k, reg)
+            if self.register_inputs:  # the torque control mode register selects the loop at run time
+                torque_on = u["firmware_registers"][5 * k + 4] > 0.5
+                tq = self._torque_step(u, x, k, servo, w, smin(lim, 1023.0))
+                pos = self._position_step(u, x, k, servo, kp, ki, kd, lim)
+                row = [if_then_else(torque_on, a, b) for a, b in zip(tq, pos)]
+            elif self.torque[k]:
+                row = self._torque_step(u, x, k, servo, w, float(min(reg.torque_limit, 1023)))
+            else:
+                row = self._position_step(u, x, k, servo, kp, ki, kd, lim)
+            dyn[k], dyn[n + k], dyn[2 * n + k] = row
         return dyn
 
 
@@ -243,6 +259,7 @@ def add_servo_leaves(
     joint_state_source=None,
     state_select=None,
     with_registers: bool = True,
+    register_inputs: bool = False,
 ) -> BlockPorts:
     """Add the ``Servos`` leaves flat into ``builder`` (arguments as ``Servos``); returns its ports.
 
@@ -250,8 +267,11 @@ def add_servo_leaves(
     is returned; otherwise one ``joint_state`` input port feeds both the PID and the register reader.
     ``state_select`` = (width, indices): the joint state is read from a wider vector (e.g. the plant state).
     ``with_registers`` False leaves out the present_* register reader (three leaves fewer in the loop).
+    ``register_inputs`` True adds an input ``firmware_registers`` (5n: P, I, D gain, torque limit and torque
+    control mode registers of each servo, raw) that replaces those fields of ``registers`` and ``modes``, so they
+    can change between steps (the emulator); both goal inputs are then present.
     """
-    spec = _FirmwareSpec(servos, registers, modes, goal_units, state_select)
+    spec = _FirmwareSpec(servos, registers, modes, goal_units, state_select, register_inputs)
     n = spec.n
     limits = np.broadcast_to(np.asarray(
         current_limits if current_limits is not None else [s.stall_current for s in servos], dtype=float), (n,))

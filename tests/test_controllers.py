@@ -8,9 +8,9 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput, MatrixGain, Multiplexer, Sine
 
 from models.configurations import active_joint_names, named_configuration
+from models.control_table import firmware_gain_to_si, gains_from_registers, registers_from_gains, si_gain_to_firmware
 from models.errors import IdseError
 from models.plant import add_arm, arm_handles
-from models.units import firmware_gain_to_si, gains_from_registers, registers_from_gains, si_gain_to_firmware
 from systems.controllers import (
     COMMAND_MODES,
     CONTROLLER_SCHEMES,
@@ -209,3 +209,17 @@ def test_computed_torque_tracks_a_fast_trajectory_on_the_free_base_plant():
     assert free == pytest.approx(measured, rel=0.05)
     # Taking the free base into account is what makes it track: the fixed-base model does markedly worse.
     assert fixed > 3 * free
+
+
+def test_digital_pid_with_an_offset_gives_the_same_sequence_later():
+    # The hand-computed sequence above (2.3, 3.05, 3.825 at k T), now sampled from t = offset = 0.07 s.
+    pid = DigitalPid([2.0], [10.0], [0.5], period=0.1, derivative_filter_s=0.1, offset=0.07)
+    ctx = _fixed(pid, {"q_ref": 1.0, "qd_ref": 0.0, "arm.position_measured": 0.2, "arm.velocity_estimated": 0.4})
+    sim = Simulator(pid, ctx)
+    sim.AdvanceTo(0.06)
+    assert pid.GetOutputPort(OUTPUT_NAME).Eval(ctx)[0] == 0.0
+    got = []
+    for k in range(3):
+        sim.AdvanceTo(0.07 + 0.1 * k + 0.05)
+        got.append(pid.GetOutputPort(OUTPUT_NAME).Eval(ctx)[0])
+    np.testing.assert_allclose(got, [2.3, 3.05, 3.825], rtol=1e-12)

@@ -9,9 +9,9 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
 
 from models.configurations import named_configuration
+from models.control_table import firmware_gain_to_si, gains_from_registers
 from models.errors import IdseError
 from models.parameters import ServoRegisters, servo_catalog
-from models.units import firmware_gain_to_si, gains_from_registers
 from systems.motor import add_motorized_plant_to_builder, motor_gain_constant
 from systems.servo import ServoFirmware, ServoRegisterReader, Servos, add_servos
 from tests.test_motor import one_joint_plant

@@ -4,15 +4,15 @@ import math
 
 import pytest
 
-from models.units import (
+from models.control_table import (
     counts_to_rad,
     firmware_gain_to_si,
     gains_from_registers,
     rad_to_counts,
     registers_from_gains,
-    rpm_to_rad_s,
     si_gain_to_firmware,
 )
+from models.units import rpm_to_rad_s
 
 
 def test_encoder_zero_is_count_2048_and_a_quarter_turn_is_1024_counts():

@@ -6,9 +6,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from models.configurations import load_parameters
+from models.control_table import ENCODER_COUNTS_PER_REV
 from models.errors import IdseError
 from models.parameters import ArmParameters
-from models.units import ENCODER_COUNTS_PER_REV
 from systems.controllers import firmware_registers_from_si
 from tuning.criteria import TuningSpec, validate_spec
 from tuning.pd_design import JointModel, PdDesign, check_joints, damping_ratio, design_pd, joint_models

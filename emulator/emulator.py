@@ -1,0 +1,220 @@
+"""``Emulator``: virtual hardware of the free-base arm behind the serial protocol, on real pseudo-terminals.
+
+``Emulator(scenario, params, faults=[], realtime=True).start()`` returns ``EmulatorPorts(bus, imu, tcp)``:
+the bus pty (Dynamixel Protocol 1.0, the servos of ``models.parameters.servo_ids(params)``), the IMU pty (the
+relay's frame stream, ``hardware_interface.imu_link``) and, with ``tcp_port``, a ``socket://127.0.0.1:PORT``
+URL of the same bus. ``params`` is the arm being emulated: it may differ from the controller's (a ``--params``
+file with mass, friction or motor-constant errors), so simulation and "hardware" disagree as on the real table.
+
+With ``realtime`` a thread steps the simulation to the wall clock (emulated time = seconds since ``start``);
+without it time stands still until the caller calls ``advance(dt)`` (deterministic tests). ``stop()`` ends
+the threads and closes the ports.
+"""
+
+import random
+import sys
+import threading
+import time
+from dataclasses import dataclass
+
+from emulator.faults import Fault, parse_faults
+from emulator.physics import ArmPhysics, FirmwareSettings, locked_present
+from emulator.serial_server import BusServer, Pty
+from emulator.servo_bank import EmulatedServo, ServoBank, initial_table
+from hardware_interface.imu_link import encode_frame
+from models.configurations import active_joint_names
+from models.control_table import register_from_baud
+from models.parameters import JOINT_NAMES, ArmParameters, servo_catalog, servo_ids
+
+IMU_IDS = {"imu_base": 1, "imu_ee": 2}
+"""IMU id in the frames: 1 on the base, 2 at the end effector."""
+STEP_S = 0.002
+"""Wall-clock period of the simulation thread's loop."""
+SWITCH_INTERVAL_S = 0.0002
+"""Python thread switch interval while an emulator runs in the process (``sys.setswitchinterval``)."""
+_RUNNING: set[int] = set()
+_RUNNING_LOCK = threading.Lock()
+_SAVED_SWITCH_INTERVAL = [0.005]
+
+
+@dataclass
+class EmulatorPorts:
+    """Where the emulated hardware listens."""
+
+    bus: str
+    imu: str
+    tcp: str | None = None
+
+
+@dataclass
+class FaultState:
+    drop: float = 0.0
+    corrupt: float = 0.0
+    imu_loss: float = 0.0
+
+
+class Emulator:
+    """See the module docstring. ``return_delay`` (register units, 2 us) sets every servo's return delay."""
+
+    def __init__(self, scenario, params: ArmParameters, faults=(), realtime: bool = True,
+                 tcp_port: int | None = None, return_delay: int = 0) -> None:
+        self.scenario, self.params, self.realtime = scenario, params, realtime
+        self.tcp_port = tcp_port
+        self.faults = parse_faults(faults)
+        self.fault_state = FaultState()
+        self.timed: list[Fault] = []
+        for f in self.faults:
+            if f.kind in ("drop", "corrupt"):
+                setattr(self.fault_state, f.kind, f.probability)
+            elif f.kind == "imu-loss":
+                self.fault_state.imu_loss = f.probability
+            else:
+                self.timed.append(f)
+        self.rng = random.Random(scenario.seed)
+        active = set(active_joint_names(params))
+        catalog = servo_catalog()
+        baud_reg = register_from_baud(scenario.instrumentation.bus.baud_rate)
+        servos: dict[int, EmulatedServo] = {}
+        settings: dict[str, FirmwareSettings] = {}
+        locked_values = {}
+        for joint, servo_id in servo_ids(params).items():
+            jp = params.joints[JOINT_NAMES.index(joint)]
+            model = catalog[jp.servo].model_number
+            servo = EmulatedServo(joint, model, initial_table(model, servo_id, baud_reg, return_delay),
+                                  locked=joint not in active)
+            if servo.locked:
+                locked_values[joint] = locked_present(params, joint)
+                servo.set("torque_enable", 1 if jp.when_locked == "hold" else 0)
+                servo.set("goal_position", locked_values[joint]["present_position_raw"])
+            else:
+                settings[joint] = FirmwareSettings(p_gain=servo.get("p_gain"), i_gain=servo.get("i_gain"),
+                                                   d_gain=servo.get("d_gain"), torque_limit=servo.get("torque_limit"))
+            servos[servo_id] = servo
+        for f in self.timed:
+            if f.kind in ("silent", "error") and f.servo_id not in servos:
+                raise_unknown(f, servos)
+        self.physics = ArmPhysics(scenario, params, settings)
+        for servo in servos.values():
+            if not servo.locked:
+                k = self.physics.joints.index(servo.joint)
+                servo.set("goal_position", int(self.physics.goal_counts[k]))
+        self.bank = ServoBank(servos, self.physics, locked_values)
+        self.bank.refresh(t=0.0)
+        self.imu_seq = dict.fromkeys(IMU_IDS, 0)
+        self.imu_frames_sent = 0
+        self._next_imu = self.physics.imu_period
+        self._stop = threading.Event()
+        self._thread = None
+        self.bus_server = None
+        self.imu_pty = None
+        self.ports = None
+        self.closed_by_fault = False
+        self.max_lag_s = 0.0
+        """Longest time one step of the simulation thread took to catch up with the wall clock (s)."""
+
+    # --- life cycle -----------------------------------------------------------------------------------------
+
+    def start(self) -> EmulatorPorts:
+        # Replies are timed to tens of microseconds: the bus thread must get the interpreter soon after a request
+        # arrives, not after the default 5 ms switch interval of the simulation (or a caller's) thread.
+        with _RUNNING_LOCK:
+            if not _RUNNING:
+                _SAVED_SWITCH_INTERVAL[0] = sys.getswitchinterval()
+                sys.setswitchinterval(min(_SAVED_SWITCH_INTERVAL[0], SWITCH_INTERVAL_S))
+            _RUNNING.add(id(self))
+        self.bus_server = BusServer(self.bank, self.fault_state, self.rng, self.tcp_port)
+        self.imu_pty = Pty()
+        self.bus_server.start()
+        self.ports = EmulatorPorts(self.bus_server.pty.path, self.imu_pty.path, self.bus_server.tcp_url)
+        if self.realtime:
+            self._thread = threading.Thread(target=self._run, name="emulator-sim", daemon=True)
+            self._thread.start()
+        return self.ports
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None and self._thread is not threading.current_thread():
+            self._thread.join(timeout=5.0)
+        if self.bus_server is not None:
+            self.bus_server.stop()
+        if self.imu_pty is not None:
+            self.imu_pty.close()
+        with _RUNNING_LOCK:
+            if id(self) in _RUNNING:
+                _RUNNING.discard(id(self))
+                if not _RUNNING:  # the last emulator of the process restores the interpreter's setting
+                    sys.setswitchinterval(_SAVED_SWITCH_INTERVAL[0])
+
+    def __enter__(self) -> "Emulator":
+        self.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    @property
+    def time(self) -> float:
+        """Emulated seconds since start."""
+        return self.physics.time
+
+    def advance(self, dt: float) -> None:
+        """Step the emulated time by ``dt`` seconds (when not ``realtime``)."""
+        self._advance_to(self.physics.time + dt)
+
+    # --- the simulation thread ------------------------------------------------------------------------------
+
+    def _run(self) -> None:
+        t0 = time.perf_counter() - self.physics.time
+        while not self._stop.is_set():
+            target = time.perf_counter() - t0
+            self._advance_to(target)
+            self.max_lag_s = max(self.max_lag_s, time.perf_counter() - t0 - target)
+            time.sleep(STEP_S)
+
+    def _advance_to(self, t: float) -> None:
+        """Step to ``t``: IMU frames at their instants, the firmware's overload check at each IMU tick."""
+        while self._next_imu <= t and not self._stop.is_set():
+            self.physics.advance_to(self._next_imu)
+            self._emit_imu(self._next_imu)
+            self.bank.refresh(t=self._next_imu)
+            self._timed_faults(self._next_imu)
+            self._next_imu += self.physics.imu_period
+        self.physics.advance_to(t)
+        self._timed_faults(self.physics.time)
+
+    def _emit_imu(self, t: float) -> None:
+        if self.imu_pty is None:
+            return
+        out = b""
+        raw = self.physics.imu_raw
+        for mount, imu_id in IMU_IDS.items():
+            gyro, accel = raw[mount]
+            seq = self.imu_seq[mount]
+            self.imu_seq[mount] = (seq + 1) & 0xFFFF
+            if self.fault_state.imu_loss and self.rng.random() < self.fault_state.imu_loss:
+                continue
+            out += encode_frame(imu_id, seq, int(round(t * 1e6)), gyro, accel)
+            self.imu_frames_sent += 1
+        if out:
+            self.imu_pty.write(out)
+
+    def _timed_faults(self, now: float) -> None:
+        due = [f for f in self.timed if f.at_s <= now]
+        if not due:
+            return
+        self.timed = [f for f in self.timed if f.at_s > now]
+        for f in due:
+            if f.kind == "silent":
+                self.bank.servos[f.servo_id].silent = True
+            elif f.kind == "error":
+                self.bank.raise_alarm(self.bank.servos[f.servo_id], f.bit)
+            elif f.kind == "close" and self.bus_server is not None:
+                self.closed_by_fault = True
+                self.bus_server.close_ports()
+
+
+def raise_unknown(fault: Fault, servos: dict) -> None:
+    from models.errors import IdseError
+
+    raise IdseError(f"--fault {fault.kind}: no servo with ID {fault.servo_id} on the bus (IDs: "
+                    f"{', '.join(str(i) for i in sorted(servos))})")

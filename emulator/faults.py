@@ -1,0 +1,72 @@
+"""Faults the emulator injects on demand (``idse emulate --fault SPEC``), parsed from their one-word specs.
+
+| spec | effect |
+|---|---|
+| ``drop:P`` | each byte the servos send is lost with probability P |
+| ``corrupt:P`` | each byte the servos send has random bits flipped with probability P |
+| ``silent:ID@T`` | servo ID stops answering from T seconds on |
+| ``error:ID:BIT@T`` | servo ID latches error BIT (``overload``, ``overheating``, ...) at T; overload and overheating
+  (the factory shutdown mask) set its torque limit to 0 |
+| ``close@T`` | the bus port (pty and TCP) closes at T: the client sees the port vanish |
+| ``imu-loss:P`` | each IMU frame is lost with probability P |
+
+T is in seconds of emulated time since start.
+"""
+
+from dataclasses import dataclass
+
+from models.control_table import ERROR_BITS
+from models.errors import IdseError
+
+FAULT_HELP = ("drop:P, corrupt:P (fraction of bytes), silent:ID@T, error:ID:BIT@T (BIT one of "
+              + ", ".join(ERROR_BITS) + "), close@T, imu-loss:P (fraction of frames); T in s")
+
+
+@dataclass(frozen=True)
+class Fault:
+    """One parsed fault: ``kind`` and its arguments (``probability``, ``servo_id``, ``bit``, ``at_s``)."""
+
+    kind: str
+    probability: float = 0.0
+    servo_id: int = 0
+    bit: str = ""
+    at_s: float = 0.0
+
+
+def _number(text: str, spec: str, what: str, cast=float):
+    try:
+        value = cast(text)
+    except ValueError:
+        raise IdseError(f"--fault {spec}: {what} must be a number, got '{text}'") from None
+    if value < 0:
+        raise IdseError(f"--fault {spec}: {what} must be zero or positive, got {text}")
+    return value
+
+
+def parse_fault(spec: str) -> Fault:
+    """One fault spec (see the module table); a bad spec is a one-line IdseError."""
+    kind, _, rest = spec.partition(":")
+    at = 0.0
+    if "@" in spec:
+        head, _, when = spec.rpartition("@")
+        at = _number(when, spec, "the time T")
+        kind, _, rest = head.partition(":")
+    if kind in ("drop", "corrupt", "imu-loss"):
+        p = _number(rest, spec, "the fraction P")
+        if p > 1:
+            raise IdseError(f"--fault {spec}: the fraction P must lie in 0..1, got {rest}")
+        return Fault(kind, probability=p)
+    if kind == "silent":
+        return Fault(kind, servo_id=_number(rest, spec, "the servo ID", int), at_s=at)
+    if kind == "error":
+        sid, _, bit = rest.partition(":")
+        if bit not in ERROR_BITS:
+            raise IdseError(f"--fault {spec}: unknown error bit '{bit}' (known: {', '.join(ERROR_BITS)})")
+        return Fault(kind, servo_id=_number(sid, spec, "the servo ID", int), bit=bit, at_s=at)
+    if kind == "close" and not rest:
+        return Fault(kind, at_s=at)
+    raise IdseError(f"--fault {spec}: unknown fault (known: {FAULT_HELP})")
+
+
+def parse_faults(specs) -> list[Fault]:
+    return [f if isinstance(f, Fault) else parse_fault(f) for f in specs]

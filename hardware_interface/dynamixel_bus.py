@@ -1,0 +1,322 @@
+"""The Dynamixel Protocol 1.0 bus client: PING, READ, WRITE, SYNC_WRITE, BULK_READ by register name.
+
+``DynamixelBus(port, baud=1_000_000, timeout_s=0.05, retries=0)`` is a context manager over one serial port (a
+device path or a pyserial URL such as ``socket://127.0.0.1:PORT`` or ``spy:///dev/ttyUSB0``). It drives
+ROBOTIS's dynamixel-sdk (Protocol 1.0 packet handler) through ``hardware_interface.sdk_adapter``, which works
+around the SDK's known faults. Registers are named as in ``models.control_table``; values are raw register
+integers (the unit conversions are in ``models.control_table`` too).
+
+Failures are named errors (``hardware_interface.errors``), never a hang: every read has a timeout. A status
+packet with error bits raises ``ServoError`` after the transaction completes; its ``result`` attribute holds what
+was read (so a caller can still use the positions of an overloaded servo). ``torque_off_all`` never raises.
+"""
+
+import termios
+from contextlib import contextmanager
+from dataclasses import dataclass
+
+import serial
+from dynamixel_sdk import COMM_RX_CORRUPT, COMM_RX_TIMEOUT, COMM_SUCCESS, GroupSyncWrite, PacketHandler
+
+from hardware_interface.errors import (
+    BusError,
+    BusTimeout,
+    ChecksumError,
+    PortGone,
+    ServoError,
+    TorqueModeUnsupported,
+)
+from hardware_interface.protocol import BROADCAST_ID, MAX_ID, le_bytes
+from hardware_interface.sdk_adapter import BulkRead, UrlPortHandler
+from models.control_table import MODEL_NAMES, REGISTERS, TORQUE_MODE_MODELS, Register, error_names
+
+_PORT_ERRORS = (termios.error, serial.SerialException, OSError)
+
+
+@dataclass
+class BusStats:
+    """Counters of one bus client."""
+
+    transactions: int = 0
+    retries: int = 0
+    timeouts: int = 0
+    checksum_errors: int = 0
+    servo_errors: int = 0
+
+
+def _reg(name: str) -> Register:
+    try:
+        return REGISTERS[name]
+    except KeyError:
+        raise BusError(f"register '{name}': unknown (known: {', '.join(REGISTERS)})") from None
+
+
+def _decode(data, size: int) -> int:
+    return int.from_bytes(bytes(data[:size]), "little")
+
+
+class DynamixelBus:
+    """One Dynamixel Protocol 1.0 bus on ``port`` at ``baud``; see the module docstring."""
+
+    def __init__(self, port: str, baud: int = 1_000_000, timeout_s: float = 0.05, retries: int = 0) -> None:
+        if not timeout_s > 0:
+            raise BusError(f"timeout_s: must be positive, got {timeout_s}")
+        if retries < 0:
+            raise BusError(f"retries: must be zero or positive, got {retries}")
+        self.port_name, self.baud, self.timeout_s, self.retries = port, int(baud), timeout_s, retries
+        self.stats = BusStats()
+        self.models: dict[int, int] = {}
+        """Model number of each servo that answered a ping or a model read."""
+        self.alarms: dict[int, list[str]] = {}
+        """Error bits each servo reported in its last ping (empty: none)."""
+        self.port = UrlPortHandler(port, timeout_s)
+        self.ph = PacketHandler(1.0)
+        if self.port.getCFlagBaud(self.baud) <= 0:
+            raise PortGone(port, f"baud rate {baud} is not one the adapter supports")
+        try:
+            self.port.setBaudRate(self.baud)
+        except (serial.SerialException, OSError, ValueError, termios.error) as e:
+            raise PortGone(port, f"cannot open ({_reason(e)})") from None
+
+    # --- plumbing -------------------------------------------------------------------------------------------
+
+    def __enter__(self) -> "DynamixelBus":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Close the port (safe to call twice)."""
+        ser = getattr(self.port, "ser", None)
+        if ser is not None and self.port.is_open:
+            try:
+                self.port.closePort()
+            except _PORT_ERRORS:
+                self.port.is_open = False
+
+    @contextmanager
+    def _guard(self):
+        """Turn the port vanishing (termios.error from the flush, SerialException, EIO) into PortGone."""
+        if not self.port.is_open:
+            raise PortGone(self.port_name, "is closed")
+        try:
+            yield
+        except _PORT_ERRORS as e:
+            self.port.is_using = False
+            raise PortGone(self.port_name, f"vanished ({_reason(e)})") from None
+
+    def _check(self, servo_id: int, result: int, error: int, what: str, value=None):
+        """Raise the named error of a transaction's result code / error byte."""
+        if result == COMM_RX_TIMEOUT:
+            self.stats.timeouts += 1
+            raise BusTimeout(servo_id, f" ({what})")
+        if result == COMM_RX_CORRUPT:
+            self.stats.checksum_errors += 1
+            raise ChecksumError(servo_id, f" ({what})")
+        if result != COMM_SUCCESS:
+            raise BusError(f"servo {servo_id}: {what} failed: {self.ph.getTxRxResult(result)}")
+        if error:
+            self.stats.servo_errors += 1
+            err = ServoError(servo_id, error_names(error), f" ({what})")
+            err.result = value
+            raise err
+
+    def _retrying(self, call):
+        """Run ``call`` again on a timeout or a corrupted packet, up to ``retries`` more times."""
+        for attempt in range(self.retries + 1):
+            try:
+                self.stats.transactions += 1
+                return call()
+            except (BusTimeout, ChecksumError):
+                if attempt == self.retries:
+                    raise
+                self.stats.retries += 1
+        raise AssertionError("unreachable")
+
+    # --- instructions ---------------------------------------------------------------------------------------
+
+    def ping(self, servo_id: int) -> int | None:
+        """The model number of servo ``servo_id``, or None if nothing answers."""
+        _check_id(servo_id)
+
+        def call():
+            with self._guard():
+                model, result, error = self.ph.ping(self.port, servo_id)
+            if result == COMM_SUCCESS:  # it answered: alarm bits (e.g. overload) do not hide it
+                self.alarms[servo_id] = error_names(error)
+                return model
+            self._check(servo_id, result, 0, "PING")
+            return model
+
+        try:
+            model = self._retrying(call)
+        except BusTimeout:
+            return None
+        self.models[servo_id] = model
+        return model
+
+    def read_block(self, servo_id: int, address: int, length: int) -> bytes:
+        """``length`` raw bytes of the control table from ``address``."""
+        _check_id(servo_id)
+
+        def call():
+            with self._guard():
+                data, result, error = self.ph.readTxRx(self.port, servo_id, address, length)
+            self._check(servo_id, result, error, f"READ {length} bytes at {address}", bytes(data))
+            return bytes(data)
+
+        return self._retrying(call)
+
+    def read(self, servo_id: int, name: str) -> int:
+        """The raw value of register ``name`` of servo ``servo_id``."""
+        reg = _reg(name)
+        try:
+            return _decode(self.read_block(servo_id, reg.address, reg.size), reg.size)
+        except ServoError as e:
+            e.result = _decode(e.result, reg.size) if e.result else None
+            raise
+
+    def write(self, servo_id: int, name: str, value: int) -> None:
+        """Write raw ``value`` to register ``name`` of servo ``servo_id`` and wait for its status packet."""
+        _check_id(servo_id)
+        reg = self._writable(name, value, servo_id)
+        data = list(le_bytes(value, reg.size))
+
+        def call():
+            with self._guard():
+                result, error = self.ph.writeTxRx(self.port, servo_id, reg.address, reg.size, data)
+            self._check(servo_id, result, error, f"WRITE {name} = {value}")
+
+        self._retrying(call)
+
+    def sync_write(self, name: str, values: dict[int, int]) -> None:
+        """One SYNC_WRITE of register ``name``: ``{id: raw}`` (broadcast: no status packets)."""
+        self.sync_write_many((name,), {i: (v,) for i, v in values.items()})
+
+    def sync_write_many(self, names, values: dict[int, tuple]) -> None:
+        """One SYNC_WRITE of adjacent registers ``names`` (e.g. d_gain, i_gain, p_gain): ``{id: (raw, ...)}``."""
+        regs = [_reg(n) for n in names]
+        for a, b in zip(regs, regs[1:]):
+            if b.address != a.address + a.size:
+                raise BusError(f"sync write: registers {a.name} and {b.name} are not adjacent")
+        size = sum(r.size for r in regs)
+        group = GroupSyncWrite(self.port, self.ph, regs[0].address, size)
+        for servo_id, raws in values.items():
+            _check_id(servo_id)
+            if len(raws) != len(regs):
+                raise BusError(f"sync write: servo {servo_id} needs {len(regs)} values, got {len(raws)}")
+            data = b""
+            for r, v in zip(regs, raws):
+                self._writable(r.name, v, servo_id)
+                data += le_bytes(v, r.size)
+            group.addParam(servo_id, list(data))
+        with self._guard():
+            self.stats.transactions += 1
+            result = group.txPacket()
+        if result != COMM_SUCCESS:
+            raise BusError(f"sync write of {', '.join(names)} failed: {self.ph.getTxRxResult(result)}")
+
+    def bulk_read(self, request: dict[int, list[str]]) -> dict[int, dict[str, int]]:
+        """One BULK_READ: ``{id: [register names]}`` -> ``{id: {name: raw}}``; one block per ID spanning its names.
+
+        The servos answer in the order of ``request``. A servo that does not answer raises ``BusTimeout`` naming
+        it (on the real bus it may also silence the servos after it); error bits raise ``ServoError`` after all
+        servos answered, with the full result in its ``result`` attribute.
+        """
+        if not request:
+            return {}
+        blocks = {}
+        for servo_id, names in request.items():
+            _check_id(servo_id)
+            regs = [_reg(n) for n in names]
+            if not regs:
+                raise BusError(f"bulk read: no registers asked of servo {servo_id}")
+            start = min(r.address for r in regs)
+            blocks[servo_id] = (regs, start, max(r.address + r.size for r in regs) - start)
+
+        def call():
+            group = BulkRead(self.port, self.ph)
+            for servo_id, (_, start, length) in blocks.items():
+                group.addParam(servo_id, start, length)
+            with self._guard():
+                result = group.txRxPacket()
+            out: dict[int, dict[str, int]] = {}
+            errors = {}
+            for servo_id, (data, res, error) in group.results.items():
+                regs, start, _ = blocks[servo_id]
+                if res != COMM_SUCCESS:
+                    self._check(servo_id, res, 0, "BULK_READ")
+                out[servo_id] = {r.name: _decode(data[r.address - start:], r.size) for r in regs}
+                if error:
+                    errors[servo_id] = error
+            if result != COMM_SUCCESS:
+                raise BusError(f"bulk read failed: {self.ph.getTxRxResult(result)}")
+            if errors:
+                servo_id, error = next(iter(errors.items()))
+                self._check(servo_id, COMM_SUCCESS, error, "BULK_READ", out)
+            return out
+
+        return self._retrying(call)
+
+    # --- conveniences ---------------------------------------------------------------------------------------
+
+    def model(self, servo_id: int) -> int:
+        """Model number of ``servo_id`` (read once, then cached)."""
+        if servo_id not in self.models:
+            self.models[servo_id] = self.read(servo_id, "model_number")
+        return self.models[servo_id]
+
+    def set_torque(self, ids, on: bool) -> None:
+        """Torque enable on or off, one acknowledged WRITE per servo."""
+        for servo_id in ids:
+            self.write(servo_id, "torque_enable", 1 if on else 0)
+
+    def set_torque_mode(self, servo_id: int, on: bool) -> None:
+        """Torque (current) control mode on or off; ``TorqueModeUnsupported`` on an MX-28."""
+        self.write(servo_id, "torque_control_mode_enable", 1 if on else 0)
+
+    def torque_off_all(self, ids) -> list[int]:
+        """Best effort, for ``finally`` blocks: a broadcast torque-off, then one WRITE each; never raises.
+
+        Returns the IDs whose torque-off was not acknowledged.
+        """
+        failed = []
+        try:
+            with self._guard():
+                self.ph.write1ByteTxOnly(self.port, BROADCAST_ID, REGISTERS["torque_enable"].address, 0)
+        except Exception:  # noqa: BLE001 - best effort by contract
+            pass
+        for servo_id in ids:
+            try:
+                self.write(servo_id, "torque_enable", 0)
+            except Exception:  # noqa: BLE001 - best effort by contract
+                failed.append(servo_id)
+        return failed
+
+    def _writable(self, name: str, value: int, servo_id: int) -> Register:
+        reg = _reg(name)
+        if not reg.writable:
+            raise BusError(f"register {name}: read-only")
+        if not reg.lo <= int(value) <= reg.hi:
+            raise BusError(f"register {name}: value must lie in {reg.lo}..{reg.hi}, got {value}")
+        if reg.models and name in ("torque_control_mode_enable", "goal_torque") and value:
+            model = self.model(servo_id)
+            if model not in TORQUE_MODE_MODELS:
+                raise TorqueModeUnsupported(servo_id, model)
+        return reg
+
+
+def _check_id(servo_id: int) -> None:
+    if not 0 <= int(servo_id) <= MAX_ID:
+        raise BusError(f"servo id: must lie in 0..{MAX_ID}, got {servo_id}")
+
+
+def _reason(e: BaseException) -> str:
+    text = str(e).strip() or type(e).__name__
+    return text.splitlines()[0]
+
+
+def model_name(model_number: int | None) -> str:
+    """The MX model name of a model number ('model N' when unknown)."""
+    return MODEL_NAMES.get(model_number, f"model {model_number}")

@@ -1,0 +1,52 @@
+"""Errors of the serial layer: each is a one-line ``IdseError`` naming the servo (or port) and what went wrong."""
+
+from models.errors import IdseError
+
+
+class BusError(IdseError):
+    """Any failure talking to the Dynamixel bus."""
+
+
+class BusTimeout(BusError):
+    """A servo did not answer within the timeout (missing, powered off, wrong baud rate or ID)."""
+
+    def __init__(self, servo_id: int, detail: str = "") -> None:
+        self.id = servo_id
+        super().__init__(f"servo {servo_id}: no status packet within the timeout{detail}")
+
+
+class ChecksumError(BusError):
+    """A status packet arrived corrupted (bad checksum or cut short)."""
+
+    def __init__(self, servo_id: int, detail: str = "") -> None:
+        self.id = servo_id
+        super().__init__(f"servo {servo_id}: corrupted status packet{detail}")
+
+
+class ServoError(BusError):
+    """A servo answered with error bits set (``bits`` by name, e.g. ``["overload"]``)."""
+
+    def __init__(self, servo_id: int, bits: list[str], detail: str = "") -> None:
+        self.id = servo_id
+        self.bits = list(bits)
+        super().__init__(f"servo {servo_id}: status error {', '.join(self.bits)}{detail}")
+
+
+class PortGone(BusError):
+    """The serial port vanished or cannot be used (unplugged adapter, closed pty, refused setting)."""
+
+    def __init__(self, port: str, detail: str) -> None:
+        self.port = port
+        super().__init__(f"port {port}: {detail}")
+
+
+class TorqueModeUnsupported(BusError):
+    """Torque (current) control mode was asked of a servo that has none (MX-28)."""
+
+    def __init__(self, servo_id: int, model: int) -> None:
+        self.id = servo_id
+        self.model = model
+        from models.control_table import MODEL_NAMES
+
+        name = MODEL_NAMES.get(model, f"model {model}")
+        super().__init__(f"servo {servo_id}: torque control mode needs an MX-64 or MX-106, this is an {name}")

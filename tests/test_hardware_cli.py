@@ -1,0 +1,71 @@
+"""``idse emulate`` in one process, ``idse hardware scan`` / ``read`` in others, as a user runs them."""
+
+import json
+import os
+import signal
+import subprocess
+import time
+
+import pytest
+
+from models.configurations import load_parameters
+from models.control_table import MODEL_NAMES
+from models.parameters import servo_catalog, servo_ids
+from tests.conftest import IDSE, REPO, assert_one_line_error, run_idse
+
+
+@pytest.fixture(scope="module")
+def emulate():
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    proc = subprocess.Popen([str(IDSE), "emulate", "--tcp", "0"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, cwd=REPO, env=env)
+    first, second = proc.stdout.readline().split(), proc.stdout.readline().strip()
+    yield proc, first, second
+    if proc.poll() is None:
+        proc.terminate()
+        proc.wait(10)
+
+
+def test_emulate_prints_the_bus_path_and_url_then_the_imu_path(emulate):
+    _, first, second = emulate
+    assert first[0].startswith("/dev/pts/") and first[1].startswith("socket://127.0.0.1:")
+    assert second.startswith("imu: /dev/pts/")
+
+
+@pytest.mark.parametrize("which", [0, 1])
+def test_scan_lists_the_six_servos_of_the_configuration(emulate, which):
+    port = emulate[1][which]
+    proc = run_idse("hardware", "scan", "--port", port, "--ids", "1-8", "--json", timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    got = json.loads(proc.stdout)
+    params = load_parameters("case_study")
+    catalog = servo_catalog()
+    expected = [{"id": sid, "model_number": catalog[params.joints[i].servo].model_number,
+                 "model": MODEL_NAMES[catalog[params.joints[i].servo].model_number], "firmware": 36}
+                for i, sid in enumerate(servo_ids(params).values())]
+    assert got == {"port": port, "baud": 1_000_000, "servos": expected}
+
+
+def test_read_decodes_the_control_table(emulate):
+    proc = run_idse("hardware", "read", "--port", emulate[1][0], "--id", "3", "--json", timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    rows = {r["name"]: r for r in json.loads(proc.stdout)["registers"]}
+    assert rows["model_number"]["raw"] == 310 and rows["present_voltage"]["value"] == pytest.approx(12.0)
+    assert rows["present_position"]["value"] == pytest.approx((rows["present_position"]["raw"] - 2048) * 3.14159265
+                                                              / 2048)
+
+
+def test_scan_errors_are_one_line(emulate):
+    assert_one_line_error(run_idse("hardware", "scan", "--port", "/dev/no-such-port"), "cannot open")
+    assert_one_line_error(run_idse("hardware", "scan", "--port", emulate[1][0], "--ids", "9-12"), "no servo answered")
+    assert_one_line_error(run_idse("hardware", "scan", "--port", emulate[1][0], "--baud", "1234"), "baud rate 1234")
+    assert_one_line_error(run_idse("hardware", "scan", "--port", emulate[1][0], "--ids", "5-x"), "--ids")
+    assert_one_line_error(run_idse("emulate", "--fault", "melt@1"), "unknown fault")
+
+
+def test_emulate_stops_cleanly_on_sigterm(emulate):
+    proc = emulate[0]
+    proc.send_signal(signal.SIGTERM)
+    start = time.monotonic()
+    assert proc.wait(10) == 0 and time.monotonic() - start < 5
+    assert "Traceback" not in proc.stderr.read()
