@@ -1,9 +1,11 @@
-"""Benchmark: the instrumented case study against a bare plant + Drake PidController, same model and duration.
+"""Benchmark: the default `idse case-study` loop against a bare plant + Drake PidController, same model and duration.
 
-Both loops run the case_study plant (1 ms discrete) along the same planned joint trajectory for the same
-simulated time; only ``Simulator.AdvanceTo`` is timed (building is reported separately). The primary figure is
-the main thread's CPU time (the simulation runs there; robust on a shared 2-core machine), wall time is shown
-too. Target: ratio <= 1.5.
+The instrumented loop is built exactly as `idse case-study` builds it with its default outputs
+(``idse.run.build_scenario_run``: replay, plots and diagram on, which are written after the loop, so the loop
+carries no visualizer). The baseline is the case_study plant alone (1 ms discrete, the same model) driven by
+Drake's C++ ``PidController`` along the same planned joint trajectory for the same simulated time. Only
+``Simulator.AdvanceTo`` is timed (building is reported separately). The primary figure is the main thread's CPU
+time (the simulation runs there; robust on a shared 2-core machine), wall time is shown too. Target: ratio <= 1.5.
 """
 
 import sys
@@ -20,6 +22,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from diagrams.run import build_run, initialize, plan_for  # noqa: E402
 from diagrams.scenario import load_scenario  # noqa: E402
+from idse.run import build_scenario_run  # noqa: E402
 from models.configurations import load_parameters  # noqa: E402
 from models.plant import add_plant_to_builder  # noqa: E402
 from systems.motor import joint_state_selector  # noqa: E402
@@ -57,29 +60,45 @@ def _timed(sim, end_time: float) -> tuple[float, float]:
 
 
 def instrumented_seconds(scenario) -> tuple[float, tuple[float, float]]:
-    """(build seconds, (CPU, wall) of AdvanceTo) of the full instrumented case study, no rendering or Meshcat."""
+    """(build seconds, (CPU, wall) of AdvanceTo) of the default case study loop, as `idse case-study` builds it."""
     start = time.perf_counter()
-    run = build_run(scenario, meshcat=None)
-    sim = initialize(run)
+    run = build_scenario_run(scenario, live_meshcat=False)  # built and initialized
+    sim = run.simulator
     built = time.perf_counter() - start
     return built, _timed(sim, scenario.end_time)
 
 
+def recorded_in_loop_seconds(scenario, meshcat) -> tuple[float, float]:
+    """(CPU, wall) of AdvanceTo with a MeshcatVisualizer recording in the loop (how the replay used to be made,
+    and what a live ``--meshcat`` view costs); for comparison only."""
+    run = build_run(scenario, meshcat=meshcat)
+    sim = initialize(run)
+    run.station.visualizer.StartRecording(set_transforms_while_recording=True)
+    timed = _timed(sim, scenario.end_time)
+    run.station.visualizer.DeleteRecording()
+    return timed
+
+
 def main() -> int:
-    scenario = load_scenario(None, ["outputs.replay=false", "outputs.plots=false", "outputs.diagram_svg=false"])
+    from idse.report.replay import make_local_meshcat
+
+    scenario = load_scenario(None)  # the default case study, default outputs
     params = load_parameters(scenario.config)
     plan = plan_for(scenario, params)
-    base, inst, build = [], [], []
+    meshcat, _ = make_local_meshcat()
+    base, inst, build, rec = [], [], [], []
     for _ in range(REPEATS):
         base.append(baseline_seconds(scenario, plan, params))
         b, s = instrumented_seconds(scenario)
         build.append(b)
         inst.append(s)
-    (tb, wb), (ti, wi) = min(base), min(inst)
+        rec.append(recorded_in_loop_seconds(scenario, meshcat))
+    (tb, wb), (ti, wi), (tr, wr) = min(base), min(inst), min(rec)
     end = scenario.end_time
     print(f"case study, {end:.1f} s simulated, best of {REPEATS} (main-thread CPU s / wall s)")
     print(f"  baseline (plant + PidController)  {tb:.3f} / {wb:.3f}   realtime x{end / wb:.1f}")
     print(f"  instrumented case study           {ti:.3f} / {wi:.3f}   realtime x{end / wi:.1f}")
+    print(f"  with the replay recorded in loop  {tr:.3f} / {wr:.3f}   realtime x{end / wr:.1f}   (not the default)")
     print(f"  build (plan, tune, diagrams)      {min(build):.3f} s wall")
     print(f"  ratio instrumented / baseline     {ti / tb:.2f} CPU, {wi / wb:.2f} wall   (target <= 1.5)")
     return 0

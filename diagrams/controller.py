@@ -12,7 +12,7 @@ from pydrake.systems.primitives import Demultiplexer, TrajectorySource
 
 from diagrams.closed_loop import PortSet
 from diagrams.ports import CONTROLLER_OUTPUT
-from diagrams.scenario import Scenario
+from diagrams.scenario import Scenario, controller_period
 from models.parameters import ArmParameters
 from systems.controllers import check_controller_ports, make_controller
 
@@ -48,6 +48,24 @@ def user_scheme_settings(scenario: Scenario, n: int) -> dict:
     return settings
 
 
+def controller_offset(scenario: Scenario) -> float:
+    """s; when a PC-side controller first updates: in the last plant step before a bus sample takes the command.
+
+    A PC loop reads the bus, computes and writes within one bus cycle. In the diagram the bus holds sample at
+    k T_bus and every discrete update at one instant reads the values from before that instant, so a controller
+    updating at k T_bus would see the measurement one bus period late and its command would wait one more. Updating
+    at (k + 1) T_bus - h (h the plant step) gives the bus the command computed from the latest measurement, as the
+    1 ms controller did, for one evaluation per bus period. With a period P that is not the bus period, the same
+    phase: the offset is (T_bus - h) mod P, when T_bus and P are whole numbers of plant steps (else 0).
+    """
+    h = scenario.plant_time_step_s
+    bus, period = scenario.instrumentation.bus.period_s, controller_period(scenario)
+    n_bus, n_period = round(bus / h), round(period / h)
+    if n_bus < 1 or n_period < 1 or abs(n_bus * h - bus) > 1e-9 * bus or abs(n_period * h - period) > 1e-9 * period:
+        return 0.0
+    return ((n_bus - 1) % n_period) * h
+
+
 def scheme_settings(scenario: Scenario, params: ArmParameters, joint_names: list[str], gains: dict) -> dict:
     """Constructor settings of the chosen scheme from the scenario and the per-joint SI gains."""
     from systems.motor import servos_for_joints
@@ -57,15 +75,16 @@ def scheme_settings(scenario: Scenario, params: ArmParameters, joint_names: list
         return user_scheme_settings(scenario, len(joint_names))
     if scheme == "computed_torque":
         return dict(params=params, kp=scenario.controller.computed_torque_kp,
-                    kd=scenario.controller.computed_torque_kd, period=scenario.controller.period_s)
+                    kd=scenario.controller.computed_torque_kd, period=controller_period(scenario),
+                    offset=controller_offset(scenario))
     servos = servos_for_joints(params, joint_names)
     kp = [gains[j]["Kp"] for j in joint_names]
     ki = [gains[j]["Ki"] for j in joint_names]
     kd = [gains[j]["Kd"] for j in joint_names]
     supply = [s.supply_voltage for s in servos]
     if scheme == "digital_pid":
-        return dict(kp=kp, ki=ki, kd=kd, supply_voltage=supply, period=scenario.controller.period_s,
-                    derivative_filter_s=scenario.tuning.derivative_filter_s)
+        return dict(kp=kp, ki=ki, kd=kd, supply_voltage=supply, period=controller_period(scenario),
+                    offset=controller_offset(scenario), derivative_filter_s=scenario.tuning.derivative_filter_s)
     if scheme == "firmware_pid":
         return dict(kp=kp, ki=ki, kd=kd, supply_voltage=supply)
     return {}

@@ -72,30 +72,39 @@ def gains_for(scenario: Scenario, params: ArmParameters, plan) -> tuple[dict, ob
     return result.gains(), result
 
 
-def build_run(scenario: Scenario, meshcat=None, flat: bool = True) -> Run:
-    """Everything built, nothing simulated yet. ``meshcat``: a Meshcat, a function making one once the plan
-    has passed its preview, or None.
+def build_run(scenario: Scenario, meshcat=None, flat: bool = True, allow_long: bool = False) -> Run:
+    """Everything built, nothing simulated yet. ``meshcat``: for a live view only (a visualizer in the loop), a
+    Meshcat, a function making one once the plan has passed its preview, or None. The replay is built from the
+    logged states after the run (``diagrams.visualization.record_replay``), so it costs the loop nothing.
 
     ``flat`` adds station and controller parts straight into one diagram (connected by port name, as
     ``make_closed_loop`` does for stand-alone station and controller diagrams); it is faster in a 1 ms loop.
+    The work the scenario asks for is bounded first (``check_scenario_work``) unless ``allow_long``.
     """
+    from diagrams.work import check_scenario_work
+
     params = load_parameters(scenario.config, scenario.params_file or None)
+    check_scenario_work(scenario, params, allow_long)
     plan = plan_for(scenario, params)
     gains, tuning = gains_for(scenario, params, plan)
     if callable(meshcat):
         meshcat = meshcat()
     hold = max(0.0, scenario.end_time - plan.duration) + 1.0
+    # A model error: the simulated arm may differ from the nominal one that plans, tunes and controls.
+    from diagrams.disturbances import scaled_lengths
+
+    true_params = scaled_lengths(params, scenario.model_errors.length_scale)
     builder = DiagramBuilder()
     if flat:
         cports = PortSet(builder, flat=True)
         controller = add_controller(builder, cports, scenario, params, plan, gains, hold)
         sports = PortSet(builder, flat=True)
-        station = add_sim_station(builder, sports, scenario, params, controller.command_mode,
+        station = add_sim_station(builder, sports, scenario, true_params, controller.command_mode,
                                   controller.firmware_registers, meshcat)
         connect_flat(builder, sports, cports)
     else:
         controller = make_controller_diagram(scenario, params, plan, gains, hold_s=hold)
-        station = make_sim_station(scenario, params, controller.command_mode, controller.firmware_registers,
+        station = make_sim_station(scenario, true_params, controller.command_mode, controller.firmware_registers,
                                    meshcat)
         builder.AddNamedSystem("station", station.diagram)
         builder.AddNamedSystem("controller", controller.diagram)
@@ -118,6 +127,9 @@ def initialize(run: Run) -> Simulator:
     # The plan's start velocities: zero from rest, the conserved momentum's otherwise.
     plant.SetVelocities(pctx, handles.velocities(plan.base_v[0], plan.qd[0]))
     set_initial_measurements(run, root, plan.q[0])
+    from diagrams.disturbances import apply_context_variations
+
+    apply_context_variations(run, root)  # per-trial model errors and disturbances, no rebuild
     simulator.Initialize()
     run.simulator = simulator
     return simulator
@@ -146,14 +158,26 @@ def simulate(run: Run, advance=None) -> float:
 
     ``advance(simulator, end_time)`` replaces a plain ``AdvanceTo`` (e.g. to show progress).
     """
+    from diagrams.failures import engine_guard, require_finite_state
+
     simulator = run.simulator or initialize(run)
     end = run.scenario.end_time
     start = time.perf_counter()
-    if advance is None:
-        simulator.AdvanceTo(end)
-    else:
-        advance(simulator, end)
+    with engine_guard(run.scenario, "the simulation", simulator):
+        if advance is None:
+            simulator.AdvanceTo(end)
+        else:
+            advance(simulator, end)
+    require_finite_state(run)
     return time.perf_counter() - start
+
+
+def logged_states(run: Run) -> tuple[np.ndarray, np.ndarray]:
+    """(t, x): the log times and the plant state [q; v] at each (one column per time)."""
+    plant = run.station.plant
+    truth = run.station.truth_log.FindLog(run.simulator.get_context())
+    nx = plant.num_positions() + plant.num_velocities()
+    return truth.sample_times(), truth.data()[:nx]
 
 
 def run_log(run: Run):
@@ -179,9 +203,16 @@ def run_log(run: Run):
         ee[k] = handles.ee_frame.CalcPoseInWorld(ctx).translation()
         com[k] = plant.CalcCenterOfMassPositionInWorld(ctx)
     plan = run.plan
-    ref = plan.joint_trajectory(hold_s=max(0.0, t[-1] - plan.duration) + 1.0)
-    q_ref = np.array([ref.value(tk).ravel() for tk in t])
-    ee_ref = np.column_stack([np.interp(np.minimum(t, plan.t[-1]), plan.t, plan.ee_ref[:, i]) for i in range(3)])
+    # The references depend on the plan and the log times only: a campaign's trials on one built run share them.
+    cache = run.__dict__.setdefault("_reference_cache", {})
+    key = (len(t), float(t[0]), float(t[-1]))
+    if key not in cache:
+        ref = plan.joint_trajectory(hold_s=max(0.0, t[-1] - plan.duration) + 1.0)
+        cache.clear()
+        cache[key] = (np.array([ref.value(tk).ravel() for tk in t]),
+                      np.column_stack([np.interp(np.minimum(t, plan.t[-1]), plan.t, plan.ee_ref[:, i])
+                                       for i in range(3)]))
+    q_ref, ee_ref = (a.copy() for a in cache[key])
     cols: dict[str, np.ndarray] = {"t": t}
     cols["base_x"], cols["base_y"], cols["base_yaw"] = (x[handles.base_q[i]] for i in range(3))
     for i, j in enumerate(handles.joint_names):

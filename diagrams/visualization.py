@@ -1,7 +1,18 @@
-"""Meshcat drawing of a station's scene graph (the live view and the replay both use it)."""
+"""Meshcat drawing of the arm: the live view inside a run's loop, and the replay built after the run.
 
+The replay does not ride in the 1 ms loop: once the run is over, a small diagram of its own (the same model's
+plant, a scene graph and a ``MeshcatVisualizer``) is posed at each logged state on the replay's frame grid and
+published into a Meshcat recording (``StartRecording`` / ``ForcedPublish`` / ``PublishRecording``).
+"""
+
+import numpy as np
 from pydrake.geometry import Meshcat, MeshcatVisualizer, MeshcatVisualizerParams, SceneGraph
 from pydrake.systems.framework import DiagramBuilder
+
+from models.parameters import ArmParameters
+
+REPLAY_FPS = 64.0
+"""Frames per second of the replay (Meshcat's default recording rate); fewer when the log is sparser."""
 
 
 def add_meshcat_visualizer(
@@ -12,3 +23,57 @@ def add_meshcat_visualizer(
     if publish_period is not None:
         params.publish_period = publish_period
     return MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat, params)
+
+
+def replay_frame_rows(t: np.ndarray, fps: float) -> tuple[np.ndarray, np.ndarray]:
+    """(frame times t[0] + k / fps up to t[-1], the index of the logged row nearest each frame time)."""
+    t = np.asarray(t, dtype=float)
+    times = t[0] + np.arange(int(np.floor((t[-1] - t[0]) * fps + 1e-9)) + 1) / fps
+    after = np.clip(np.searchsorted(t, times), 0, len(t) - 1)
+    before = np.maximum(after - 1, 0)
+    rows = np.where(np.abs(t[before] - times) <= np.abs(t[after] - times), before, after)
+    return times, rows
+
+
+def replay_fps(t: np.ndarray, fps: float = REPLAY_FPS) -> float:
+    """The replay's frame rate: ``fps``, or the log's own rate when that is lower (no frame shown twice)."""
+    t = np.asarray(t, dtype=float)
+    if len(t) < 2:
+        return fps
+    return float(min(fps, 1.0 / float(np.median(np.diff(t)))))
+
+
+def record_replay(params: ArmParameters, t: np.ndarray, q: np.ndarray, meshcat: Meshcat,
+                  fps: float = REPLAY_FPS) -> MeshcatVisualizer:
+    """Publish the logged plant positions ``q`` (one column per time in ``t``) into ``meshcat`` as its animation.
+
+    The replay plant is the run's model built afresh (continuous, never simulated): only its geometry poses are
+    used. Each frame of the recording, at ``fps`` (capped at the log's rate), shows the logged row nearest its
+    time. Returns the visualizer, its recording already published to ``meshcat``.
+    """
+    from models.plant import add_plant_to_builder
+
+    t = np.asarray(t, dtype=float)
+    q = np.asarray(q, dtype=float)
+    builder = DiagramBuilder()
+    handles, scene_graph = add_plant_to_builder(builder, params, 0.0)
+    plant = handles.plant
+    if q.shape != (plant.num_positions(), len(t)):
+        raise ValueError(f"replay: positions of shape {q.shape}, expected ({plant.num_positions()}, {len(t)})")
+    rate = replay_fps(t, fps)
+    # The recording's frame rate is the visualizer's publish rate.
+    visualizer = add_meshcat_visualizer(builder, scene_graph, meshcat, publish_period=1.0 / rate)
+    diagram = builder.Build()
+    diagram.set_name("replay")
+    root = diagram.CreateDefaultContext()
+    plant_context = plant.GetMyMutableContextFromRoot(root)
+    vis_context = visualizer.GetMyContextFromRoot(root)
+    times, rows = replay_frame_rows(t, rate)
+    visualizer.StartRecording(set_transforms_while_recording=False)
+    for tk, row in zip(times, rows):
+        root.SetTime(float(tk))
+        plant.SetPositions(plant_context, q[:, row])
+        visualizer.ForcedPublish(vis_context)
+    visualizer.StopRecording()
+    visualizer.PublishRecording()
+    return visualizer

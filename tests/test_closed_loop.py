@@ -1,11 +1,15 @@
 """System-level tests of the closed loop: real diagrams, real simulations, the real `idse` command."""
 
+import base64
 import json
 import os
+import re
+import shutil
 import signal
 import subprocess
 import time
 import urllib.request
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -20,7 +24,21 @@ from idse.report.logs import read_csv
 from models.configurations import load_parameters
 from tests.conftest import IDSE, REPO, assert_one_line_error, run_idse
 
-EXAMPLES = sorted(p for p in (REPO / "scenarios").glob("*.yaml") if not p.name.startswith("plan_"))
+
+def _is_run_scenario(path) -> bool:
+    """A simulation scenario (every top-level key a Scenario field), not a plan request, campaign or parameter file."""
+    import dataclasses
+
+    import yaml
+
+    from diagrams.scenario import Scenario
+
+    data = yaml.safe_load(path.read_text())
+    return isinstance(data, dict) and set(data) <= {f.name for f in dataclasses.fields(Scenario)}
+
+
+EXAMPLES = sorted(p for p in (REPO / "scenarios").glob("*.yaml") if not p.name.startswith("plan_")
+                  and _is_run_scenario(p))
 SHORT = ["outputs.replay=false", "outputs.plots=false", "outputs.diagram_svg=false"]
 
 
@@ -80,11 +98,17 @@ def test_case_study_tracks_within_bounds(case_study_run):
 def test_case_study_writes_every_output_file(case_study_run):
     out, _ = case_study_run
     names = {p.name for p in out.iterdir()}
-    expected = {"summary.json", "log.csv", "log.mat", "scenario.yaml", "model.sdf", "replay.html", "diagram.svg",
+    # diagram.svg when Graphviz is installed (the Makefile's setup installs it as root on Debian), else
+    # diagram.dot (test_case_study_without_graphviz_writes_the_dot_source_and_says_so).
+    diagram = "diagram.svg" if shutil.which("dot") else "diagram.dot"
+    expected = {"summary.json", "log.csv", "log.mat", "scenario.yaml", "model.sdf", "replay.html", diagram,
                 "fig10_initial_configuration.png", "fig11_joint1.png", "fig12_joint3.png",
                 "fig13_base_orientation.png", "fig14_base_position.png", "fig15_end_effector.png"}
     assert expected <= names
-    assert not [n for n in names if n.startswith(".")]
+    assert json.loads((out / "summary.json").read_text())["diagram_file"] == diagram
+    from models.fileio import MANIFEST
+
+    assert not [n for n in names if n.startswith(".") and n != MANIFEST]
     header = (out / "log.csv").read_text().splitlines()[0].split(",")
     for col in ["t", "base_x", "base_y", "base_yaw", "q_joint1", "q_ref_joint1", "q_joint3", "q_ref_joint3",
                 "ee_x", "ee_y", "ee_ref_x", "ee_ref_y", "voltage_joint1", "current_joint3"]:
@@ -171,7 +195,7 @@ def test_meshcat_flag_prints_a_localhost_url(tmp_path):
     proc = run_idse("case-study", "--out", str(tmp_path), "--quiet", "--meshcat", "--set", "duration_s=0.3",
                     "--set", "outputs.plots=false", "--set", "outputs.diagram_svg=false")
     assert proc.returncode == 0, proc.stderr
-    assert "meshcat: http://localhost:" in proc.stdout
+    assert "meshcat: http://localhost:" in proc.stderr  # stdout carries only the command's report
 
 
 def test_interrupted_run_leaves_no_complete_looking_file(tmp_path):
@@ -180,8 +204,17 @@ def test_interrupted_run_leaves_no_complete_looking_file(tmp_path):
     proc = subprocess.Popen([str(IDSE), "case-study", "--out", str(out), "--quiet"], env=env, cwd=REPO,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.monotonic() + 120
+
+    def staging_with_files() -> bool:
+        # The staging folder sits beside the output folder (or inside it, hidden).
+        try:
+            places = [tmp_path, out] if out.exists() else [tmp_path]
+            return any("staging-" in p.name and p.is_dir() and any(p.iterdir()) for d in places for p in d.iterdir())
+        except FileNotFoundError:  # it moved away between two looks
+            return False
+
     while time.monotonic() < deadline and proc.poll() is None:
-        if out.exists() and any(p.name.startswith(".staging-") and any(p.iterdir()) for p in out.iterdir()):
+        if staging_with_files():
             break
         time.sleep(0.005)
     proc.send_signal(signal.SIGKILL)
@@ -243,7 +276,10 @@ def test_end_effector_imu_measures_the_end_effector_point():
     from diagrams.controller import add_controller
     from diagrams.sim_station import add_sim_station
 
+    # A 1 ms PID (no bus here) keeps the voltage, hence the acceleration, free of 10 ms steps that the 2 ms
+    # second difference would smear.
     scenario = load_scenario(None, ["instrumentation.enabled=false", "duration_s=9.0", "controller.scheme=digital_pid",
+                                    "controller.period_s=0.001", "controller.period_reason=smooth accelerations",
                                     "outputs.log_period_s=0.002", *SHORT])
     params = load_parameters(scenario.config)
     plan = plan_for(scenario, params)
@@ -339,3 +375,106 @@ def test_a_broken_plugin_is_a_one_line_error(tmp_path):
     scenario = tmp_path / "user.yaml"
     scenario.write_text("controller: {plugin: bad.py, scheme: my_pd}\n")
     assert_one_line_error(run_idse("simulate", str(scenario), "--out", str(tmp_path / "o")), "controller.plugin")
+
+
+def _path_without(program: str) -> str:
+    """PATH with every folder that holds ``program`` left out."""
+    keep = [d for d in os.environ.get("PATH", "").split(os.pathsep) if d and not (Path(d) / program).exists()]
+    return os.pathsep.join(keep)
+
+
+def test_case_study_without_graphviz_writes_the_dot_source_and_says_so(tmp_path):
+    env = dict(os.environ, PATH=_path_without("dot"), MPLBACKEND="Agg", PYTHONUNBUFFERED="1")
+    proc = subprocess.run([str(IDSE), "case-study", "--out", str(tmp_path), "--quiet", "--set", "duration_s=0.3",
+                           "--set", "outputs.plots=false", "--set", "outputs.replay=false"],
+                          capture_output=True, text=True, cwd=REPO, env=env, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stderr == ""
+    names = {p.name for p in tmp_path.iterdir()}
+    assert "diagram.dot" in names and "diagram.svg" not in names
+    dot = (tmp_path / "diagram.dot").read_text()
+    assert dot.lstrip().startswith("digraph") and dot.rstrip().endswith("}")
+    for system in ("plant", "firmware_pid", "truth_log"):
+        assert system in dot
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["diagram_file"] == "diagram.dot"
+    assert any("diagram.dot" in note and "dot" in note for note in summary["notes"])
+    assert "note: Graphviz 'dot' not found" in proc.stdout
+
+
+def test_summary_reports_the_loop_and_the_output_writing_separately(case_study_run):
+    summary = json.loads((case_study_run[0] / "summary.json").read_text())
+    assert summary["sim_wall_time_s"] > 0 and summary["output_wall_time_s"] > 0
+    assert summary["realtime_factor"] == pytest.approx(summary["duration_s"] / summary["sim_wall_time_s"])
+
+
+def test_the_default_loop_carries_no_visualizer_and_a_live_view_adds_one():
+    from pydrake.geometry import MeshcatVisualizer
+
+    from idse.run import build_scenario_run
+
+    def visualizers(run):
+        return [s for s in run.diagram.GetSystems() if isinstance(s, MeshcatVisualizer)]
+
+    scenario = load_scenario(None, ["duration_s=0.1"])
+    assert scenario.outputs.replay  # the replay is on by default, and still not in the loop
+    assert visualizers(build_scenario_run(scenario)) == []
+    assert len(visualizers(build_scenario_run(scenario, live_meshcat=True))) == 1
+
+
+def test_replay_of_the_case_study_shows_the_logged_base_motion(case_study_run):
+    """The base body's track in replay.html against log.csv's base_x, base_y at the row nearest each frame."""
+    import msgpack
+
+    out = case_study_run[0]
+    log = read_csv(out / "log.csv")
+    html = (out / "replay.html").read_text()
+    blobs = [base64.b64decode(b) for b in re.findall(r'base64,([^"]+)"\)', html)]
+    (anim,) = [msgpack.unpackb(b) for b in blobs if b"set_animation" in b]
+    (base,) = [a for a in anim["animations"] if a["path"].endswith("/free_base_arm/base")]
+    fps = base["clip"]["fps"]
+    positions = {t["name"]: t["keys"] for t in base["clip"]["tracks"]}[".position"]
+    assert positions[-1]["time"] / fps == pytest.approx(log.t[-1], abs=0.5 / fps)
+    assert np.hypot(log["base_x"][-1], log["base_y"][-1]) > 0.03  # the base moved: the check has teeth
+    for key in positions[::50] + [positions[-1]]:
+        row = int(np.argmin(np.abs(log.t - key["time"] / fps)))
+        np.testing.assert_allclose(key["value"][:2], [log["base_x"][row], log["base_y"][row]], atol=1e-6)
+
+
+def test_pc_side_schemes_run_at_the_bus_period_by_default():
+    from diagrams.scenario import controller_period
+
+    for scheme in ("digital_pid", "computed_torque"):
+        scenario = load_scenario(None, [f"controller.scheme={scheme}", "duration_s=0.1", *SHORT])
+        assert scenario.controller.period_s == 0.0
+        run = build_run(scenario)
+        controller = run.diagram.GetSubsystemByName(scheme)
+        assert controller.period == scenario.instrumentation.bus.period_s == controller_period(scenario)
+        # It computes in the last plant step before the bus takes the command.
+        assert controller.offset == pytest.approx(controller.period - scenario.plant_time_step_s)
+
+
+def test_computed_torque_at_the_bus_period_moves_the_arm_as_at_1_ms():
+    """The bus takes one command per bus period; computed torque has no internal state, so evaluating it once per
+    bus period, just before the bus samples, gives the bus the same commands as evaluating it every 1 ms."""
+    motions = []
+    for period in ("0", "0.001"):
+        scenario = load_scenario(None, ["controller.scheme=computed_torque", f"controller.period_s={period}",
+                                        "controller.period_reason=reference run", "duration_s=1.5", *SHORT])
+        run = build_run(scenario)
+        initialize(run)
+        simulate(run)
+        log = run_log(run)
+        motions.append(np.column_stack([log["base_yaw"], log["q_joint1"], log["q_joint3"]]))
+    assert np.ptp(motions[0][:, 1]) > 1e-3
+    np.testing.assert_allclose(motions[0], motions[1], rtol=0, atol=1e-12)
+
+
+def test_a_controller_faster_than_the_bus_needs_a_reason(tmp_path):
+    proc = run_idse("case-study", "--out", str(tmp_path / "o"), "--set", "controller.scheme=digital_pid",
+                    "--set", "controller.period_s=0.001")
+    assert_one_line_error(proc, "controller.period_s", "controller.period_reason")
+    assert not (tmp_path / "o" / "summary.json").exists()
+    scenario = load_scenario(None, ["controller.scheme=digital_pid", "controller.period_s=0.001",
+                                    "controller.period_reason=a 1 kHz on-board loop under study"])
+    assert scenario.controller.period_s == 0.001

@@ -1,8 +1,9 @@
 """Meshcat on localhost, recorded runs saved as a self-contained ``replay.html``, and a tiny local file server.
 
-Drake's own Meshcat is used (DESIGN.md section 3). It listens on localhost unless asked otherwise;
+Drake's own Meshcat (``pydrake.geometry.Meshcat``) is used. It listens on localhost unless asked otherwise;
 ``Meshcat.StaticHtml()`` after ``PublishRecording`` inlines the viewer script and the animation, so the
-page opens offline from disk or from the loopback server here.
+page opens offline from disk or from the loopback server here. A run's replay is recorded from its log after
+the simulation (``write_replay_from_states``), not by a visualizer in the loop.
 """
 
 from __future__ import annotations
@@ -13,9 +14,13 @@ import threading
 from pathlib import Path
 from types import TracebackType
 
-from pydrake.geometry import Meshcat, MeshcatParams, MeshcatVisualizer
+from pydrake.geometry import Meshcat, MeshcatParams
 
-from diagrams.visualization import add_meshcat_visualizer  # noqa: F401 (re-exported)
+from diagrams.visualization import (
+    REPLAY_FPS,
+    add_meshcat_visualizer,  # noqa: F401 (re-exported)
+    record_replay,
+)
 from models.errors import IdseError
 from models.fileio import atomic_write_text
 
@@ -32,21 +37,16 @@ def make_local_meshcat(port: int = 0, host: str = "localhost") -> tuple[Meshcat,
     return meshcat, meshcat.web_url()
 
 
-def start_recording(visualizer: MeshcatVisualizer) -> None:
-    """Begin recording frames of ``visualizer`` (call before the simulation runs); the live view keeps updating."""
-    visualizer.StartRecording(set_transforms_while_recording=True)
+def write_replay_from_states(params, t, q, meshcat: Meshcat, path: Path, fps: float = REPLAY_FPS) -> Path:
+    """The replay of logged plant positions ``q`` (one column per time in ``t``) as a self-contained page.
 
-
-def write_replay_html(visualizer: MeshcatVisualizer, meshcat: Meshcat, path: Path) -> Path:
-    """Stop the recording, publish it as Meshcat's animation and write the self-contained page atomically.
-
-    ``path`` may be a folder, in which case ``replay.html`` is written inside it.
+    Built after the run from its log (``diagrams.visualization.record_replay``), so the simulation loop carries
+    no visualizer. ``path`` may be a folder, in which case ``replay.html`` is written inside it.
     """
     path = Path(path)
     if path.is_dir():
         path = path / REPLAY_HTML
-    visualizer.StopRecording()
-    visualizer.PublishRecording()
+    record_replay(params, t, q, meshcat, fps)
     atomic_write_text(path, meshcat.StaticHtml())
     return path
 
