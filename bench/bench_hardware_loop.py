@@ -14,6 +14,7 @@ Target: at least 200 Hz with p99 jitter under 2 ms.
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -28,8 +29,8 @@ from hardware_interface.timing import period_jitter  # noqa: E402
 SCENARIO = str(Path(__file__).resolve().parents[1] / "scenarios" / "concurrent_spatial6.yaml")
 PERIOD = 0.005
 OVERRIDES = [f"instrumentation.bus.period_s={PERIOD}", f"controller.period_s={PERIOD}",
-             "hardware.start_tolerance_deg=30"]
-"""The held arm sags under gravity with the factory P gain before the run takes over (about 14 deg on joint 2)."""
+             "hardware.move_to_start_speed_deg_s=30"]
+"""The emulated arm folds under gravity before the run: the move to start lifts it back (not timed)."""
 EMULATOR = """
 import signal, sys, time
 from diagrams.scenario import load_scenario
@@ -38,13 +39,6 @@ from models.configurations import load_parameters
 s = load_scenario(sys.argv[1], sys.argv[2:])
 emu = Emulator(s, load_parameters(s.config))
 ports = emu.start()
-# The arm stands raised out of the plane: hold it (torque on at the present pose) until the run takes over, as an
-# operator powers the real arm before a run; the emulated arm would otherwise fold under gravity.
-from hardware_interface.dynamixel_bus import DynamixelBus
-with DynamixelBus(ports.bus, timeout_s=0.05, retries=2) as bus:
-    ids = sorted(emu.bank.servos)
-    bus.sync_write("goal_position", {i: bus.read(i, "present_position") for i in ids})
-    bus.set_torque(ids, True)
 print(ports.bus, flush=True)
 signal.signal(signal.SIGTERM, lambda *a: sys.exit(0))
 try:
@@ -82,6 +76,7 @@ def hardware_loop(seconds: float, read_current: bool = True) -> dict:
     from diagrams.scenario import load_scenario
     from hardware_interface.bus_startup import start_servos
     from hardware_interface.dynamixel_bus import DynamixelBus
+    from hardware_interface.move_to_start import check_move, move_to_start
     from hardware_interface.timing import timing_log
 
     scenario = load_scenario(SCENARIO, [*OVERRIDES, f"duration_s={seconds}", f"hardware.read_current={read_current}"])
@@ -93,10 +88,19 @@ def hardware_loop(seconds: float, read_current: bool = True) -> dict:
         with DynamixelBus(port, 1_000_000, timeout_s=settings.bus_timeout_s, retries=settings.retries) as bus:
             timing = timing_log(None)
             run = build_hardware_run(scenario, bus, None, settings=settings, timing=timing)
-            first, _ = start_servos(bus, run.station.layout, run.controller.command_mode,
-                                    run.controller.firmware_registers, run.plan.q[0], settings.start_tolerance_deg)
+            layout = run.station.layout
+            first, _ = start_servos(bus, layout, run.controller.command_mode, run.controller.firmware_registers,
+                                    run.plan.q[0], move=lambda b: check_move(b, run.params, layout, run.plan.q[0]))
             try:
-                simulator = initialize_hardware_run(run, first)
+                # The emulator answers late now and then while it lifts the folded arm (its physics and its serial
+                # thread share one interpreter): a patient watchdog for the move, which is not what is timed.
+                move = move_to_start(bus, run.params, layout, run.plan.q[0], replace(settings, watchdog_periods=20),
+                                     PERIOD, run.params.base.air_supply_s)
+                if move.trip is not None:
+                    raise RuntimeError(f"move to start stopped: {move.trip.kind}: {move.trip.detail}")
+                if run.controller.command_mode == "current":
+                    run.station.bus_system.torque_mode_ids = list(layout.ids)
+                simulator = initialize_hardware_run(run, move.first)
                 cpu0 = time.process_time()
                 simulator.AdvanceTo(seconds)
                 cpu = time.process_time() - cpu0

@@ -56,9 +56,10 @@ def make_hardware_station(scenario: Scenario, params: ArmParameters, joint_names
     builder = DiagramBuilder()
     bus_system = builder.AddNamedSystem("servo_bus", ServoBusSystem(
         bus, layout, command_mode, period, settings, params.base.air_supply_s, timing=timing))
-    imu_timeout = settings.imu_timeout_s if imu_link is not None else float("inf")
-    imu_system = builder.AddNamedSystem("imu_link", ImuLinkSystem(imu_link, scenario.instrumentation.imu, period,
-                                                                  imu_timeout))
+    imu = scenario.instrumentation.imu
+    imu_timeout = settings.imu_timeout(imu.rate_hz) if imu_link is not None else float("inf")
+    imu_system = builder.AddNamedSystem("imu_link", ImuLinkSystem(imu_link, imu, period, imu_timeout,
+                                                                  on_trip=bus_system.torque_off_now))
     base_names = [n for n in STATION_OUTPUTS if n.startswith("base.")]
     camera = builder.AddNamedSystem("camera", CameraBaseSystem(base_names, period, vision))
     builder.ExportInput(bus_system.GetInputPort("arm.command"), "arm.command")

@@ -51,15 +51,16 @@ class HardwareRun:
 
 
 def build_hardware_run(scenario: Scenario, bus, imu_link=None, both: bool = False,
-                       settings: HardwareSettings | None = None, timing=None) -> HardwareRun:
-    """Plan, tune and build the controller, the hardware station and (``both``) the sim station."""
+                       settings: HardwareSettings | None = None, timing=None, vision=None) -> HardwareRun:
+    """Plan, tune and build the controller, the hardware station and (``both``) the sim station; ``vision``: the
+    camera's base tracker (``hardware_interface.camera_system.open_camera``) or None."""
     params = load_parameters(scenario.config, scenario.params_file or None)
     plan = plan_for(scenario, params)
     gains, tuning = gains_for(scenario, params, plan)
     hold = max(0.0, scenario.end_time - plan.duration) + 1.0
     controller = make_controller_diagram(scenario, params, plan, gains, hold_s=hold)
     station = make_hardware_station(scenario, params, list(plan.joint_names), controller.command_mode, bus,
-                                    imu_link, settings, timing)
+                                    imu_link, settings, timing, vision)
     builder = DiagramBuilder()
     builder.AddNamedSystem("controller", controller.diagram)
     builder.AddNamedSystem("hardware_station", station.diagram)
@@ -118,8 +119,10 @@ def hardware_columns(joint_names: list[str]) -> list[str]:
 class RowRecorder:
     """A simulator monitor: one row per new bus cycle at or after the next log time, written as it goes.
 
-    The base pose comes from ``base.mark_position`` / ``base.yaw_measured`` when measured (else NaN); the
-    end effector and CoM follow from the joints only with a measured base, so they are NaN without a camera.
+    The base pose comes from ``base.mark_position`` / ``base.yaw_measured`` (the first mark's world position
+    less its base-frame offset turned by the yaw: the base origin, as a simulation logs it) in the rows where
+    ``base.measured`` is 1, the camera's newest frame saw the marks (else NaN); the end effector and CoM are NaN
+    (not computed from the measured joints yet).
     ``voltage_<joint>`` (the motor's terminal voltage in a simulation) is NaN: the servo's present-voltage
     register gives its supply voltage, logged as ``supply_voltage_<joint>``.
     """
@@ -133,6 +136,9 @@ class RowRecorder:
         self.period = run.scenario.outputs.log_period_s
         self.next_t = 0.0
         self.cycles = 0
+        from systems.camera import base_mark_offset
+
+        self._mark_offset = base_mark_offset(run.params)
 
     def __call__(self, root) -> EventStatus:
         self.record(root)
@@ -156,10 +162,16 @@ class RowRecorder:
             "base.mark_position") else np.full(2, np.nan)
         yaw = camera.GetOutputPort("base.yaw_measured").Eval(cctx)[0] if camera.HasOutputPort(
             "base.yaw_measured") else math.nan
+        if camera.GetOutputPort("base.measured").Eval(cctx)[0] == 1.0:
+            from hardware_interface.camera_system import base_pose_from_mark
+
+            base = base_pose_from_mark(mark, yaw, self._mark_offset)
+        else:
+            base = np.full(3, np.nan)
         q_ref = self.ref.value(t).ravel()
         tp, ee_ref = self._ee_ref
         ee_ref_now = [float(np.interp(min(t, tp[-1]), tp, ee_ref[:, i])) for i in range(3)]
-        row = [t, mark[0], mark[1], yaw]
+        row = [t, *base]
         for k in range(len(self.joints)):
             row += [q[k], q_ref[k], qd[k]]
         row += [math.nan] * 3 + ee_ref_now

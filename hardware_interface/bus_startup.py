@@ -66,11 +66,13 @@ def write_confirmed(bus, sid: int, name: str, value: int, joint: str) -> None:
 
 
 def configure_registers(bus, layout: ServoLayout, command_mode: str, firmware_registers: np.ndarray | None,
-                        torque_limit: int = 1023) -> dict:
+                        torque_limit: int = 1023, torque_mode_now: bool = True) -> dict:
     """The registers of the scheme on each powered servo, each read back; returns what was set as
     ``{joint: {register: value}}``. Torque is not switched off first (these are RAM registers, writable with
     torque on), so an arm already held against gravity is not dropped; unpowered servos get torque off. Each
-    powered servo's goal position is first set to its present position, so a servo already on does not jump."""
+    powered servo's goal position is first set to its present position, so a servo already on does not jump.
+    With ``torque_mode_now`` False a current-mode scheme's servos stay in position mode (for the move to start;
+    the bus system switches them over at the plan's start)."""
     if layout.unpowered:
         bus.set_torque(layout.unpowered, False)
     present = bus.bulk_read({sid: ["present_position"] for sid in layout.powered})
@@ -86,7 +88,7 @@ def configure_registers(bus, layout: ServoLayout, command_mode: str, firmware_re
             raise IdseError(f"servo {sid} ({joint}): {ct.MODEL_NAMES.get(model, model)} has no torque mode, which "
                             "the current-mode scheme needs (MX-64 and MX-106 have it)")
         if ct.register("torque_control_mode_enable").on(model):
-            regs["torque_control_mode_enable"] = 1 if torque_mode else 0
+            regs["torque_control_mode_enable"] = 1 if torque_mode and torque_mode_now else 0
         if torque_mode:
             regs["goal_torque"] = 0
         if active and command_mode == "position" and firmware_registers is not None:
@@ -97,6 +99,14 @@ def configure_registers(bus, layout: ServoLayout, command_mode: str, firmware_re
             write_confirmed(bus, sid, name, value, joint)
         written[joint] = regs
     return written
+
+
+def return_delay_s(bus, layout: ServoLayout) -> float:
+    """s, the powered servos' return delays summed (``return_delay_time``, 2 us per unit, e-manual): how much
+    later than its wire time a BULK_READ's last status packet may come."""
+    unit = 2e-6
+    with patient(bus):
+        return unit * sum(bus.read(sid, "return_delay_time") for sid in layout.powered)
 
 
 def read_measurement(bus, layout: ServoLayout) -> Measurement:
@@ -120,13 +130,29 @@ def torque_on(bus, layout: ServoLayout, m: Measurement, command_mode: str) -> No
     bus.set_torque(layout.powered, True)
 
 
+def torque_on_in_place(bus, layout: ServoLayout) -> None:
+    """Goals of every powered servo (held ones too) at its present position, then torque on: nothing moves."""
+    present = bus.bulk_read({sid: ["present_position"] for sid in layout.powered})
+    bus.sync_write("goal_position", {sid: int(present[sid]["present_position"]) for sid in layout.powered})
+    bus.set_torque(layout.powered, True)
+
+
 def start_servos(bus, layout: ServoLayout, command_mode: str, firmware_registers: np.ndarray | None,
-                 q_start: np.ndarray, tolerance_deg: float = 5.0) -> tuple[Measurement, dict]:
-    """The whole start-up (with ``patient`` timeouts); returns the first measurement and the registers written."""
+                 q_start: np.ndarray, tolerance_deg: float = 5.0, move=None) -> tuple[Measurement, dict]:
+    """The whole start-up (with ``patient`` timeouts); returns the first measurement and the registers written.
+
+    With ``move`` (a move to start follows, ``hardware_interface.move_to_start``: a callable given the bus that
+    raises an IdseError when the move would leave the joint limits) the start pose is not checked but the move
+    is, then torque goes on with every powered servo held where it stands, and the servos stay in position mode."""
     with patient(bus):
         check_servos(bus, layout)
-        written = configure_registers(bus, layout, command_mode, firmware_registers)
+        written = configure_registers(bus, layout, command_mode, firmware_registers,
+                                      torque_mode_now=move is None)
         m = read_measurement(bus, layout)
+        if move is not None:
+            move(bus)
+            torque_on_in_place(bus, layout)
+            return m, written
         if not math.isinf(tolerance_deg):
             check_start_pose(m, layout, q_start, tolerance_deg)
         torque_on(bus, layout, m, command_mode)

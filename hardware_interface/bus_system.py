@@ -2,7 +2,9 @@
 measurements, converted between SI and raw register units here, at the edge (``models.control_table``).
 
 All blocking I/O of the servo bus happens in one place, ``ServoBusSystem._cycle`` (a periodic discrete update),
-with the bus client's timeout on every read. The measurements live in the context's discrete state (so the
+with the bus client's timeout on every read, sized from the status packets' wire time, the servos' return
+delays and ``hardware.bus_timeout_s``; a failed read is retried only while the retry fits in the period.
+The measurements live in the context's discrete state (so the
 outputs depend on state only and the controller's feedback has no algebraic loop), with the cycle's time stamp,
 validity and counters. A guard trip, a servo error bit, a port that vanishes or the watchdog turn torque off at
 once and end the simulation with ``EventStatus.ReachedTermination``; the ``Trip`` is kept in ``self.trip``.
@@ -139,7 +141,7 @@ class ServoBusSystem(LeafSystem):
     ``arm.velocity_estimated``, ``arm.current_measured`` and ``bus.status`` (``AUX_FIELDS``), all from state."""
 
     def __init__(self, bus, layout: ServoLayout, command_mode: str, period_s: float, settings: HardwareSettings,
-                 air_supply_s: float, timing=None) -> None:
+                 air_supply_s: float, timing=None, t_offset: float = 0.0, return_delay_s: float = 0.0) -> None:
         super().__init__()
         if command_mode not in BUS_COMMAND_MODES:
             raise ValueError(f"bus command mode must be one of {BUS_COMMAND_MODES}, got {command_mode}")
@@ -151,6 +153,16 @@ class ServoBusSystem(LeafSystem):
         self.watchdog = Watchdog(settings.watchdog_periods)
         self.timing = timing
         """A ``hardware_interface.timing.CsvRows`` of ``TIMING_COLUMNS``, or None."""
+        self.t_offset = t_offset
+        """s added to the run time in timing rows (the move to start logs its cycles at negative times)."""
+        self.return_delay_s = return_delay_s
+        """s, the servos' return delays summed over one BULK_READ (``return_delay_time`` registers, read at start-up):
+        added to each read's timeout, beyond the status packets' wire time and ``bus_timeout_s``."""
+        self.halted = False
+        """Set by ``torque_off_now``: the cycle sends nothing more."""
+        self.torque_mode_ids: list[int] = []
+        """Servos to switch into torque mode right after the first cycle's goal torques (the hand-over from the
+        move to start, which runs in position mode)."""
         self.trip: Trip | None = None
         self.trip_wall: float | None = None
         self.torque_off_wall: float | None = None
@@ -182,6 +194,20 @@ class ServoBusSystem(LeafSystem):
         context.SetDiscreteState(self._aux, [t, 1.0, 0.0, 0.0, 0.0])
         self.last_measurement = m
 
+    def continue_from(self, other: "ServoBusSystem") -> None:
+        """Count wall-clock times on from ``other``'s cycles (one timing log for the move to start and the run)."""
+        self._wall0, self._last_start = other._wall0, other._last_start
+        self._last_valid_wall = other._last_valid_wall if other._wall0 is not None else 0.0
+
+    def torque_off_now(self) -> None:
+        """Torque off on every servo now (best effort, never raises); for other systems' trips (the IMU's). No
+        command is sent after it."""
+        self.halted = True
+        try:
+            self.bus.torque_off_all(self.layout.all_ids)
+        finally:
+            self.torque_off_wall = time.monotonic()
+
     @property
     def first_cycle_monotonic(self) -> float | None:
         """time.monotonic() at the start of the first cycle (timing.csv's ``start_s`` counts from it)."""
@@ -200,6 +226,52 @@ class ServoBusSystem(LeafSystem):
             self.bus.sync_write("goal_position", raw)
         else:
             self.bus.sync_write("goal_torque", dict(zip(ids, current_command_raw(command))))
+            if self.torque_mode_ids:  # the goal torques are in place: hand over from position mode
+                self.bus.sync_write("torque_control_mode_enable", {sid: 1 for sid in self.torque_mode_ids})
+                self.torque_mode_ids = []
+
+    def read_margin_s(self, elapsed_s: float = 0.0) -> float:
+        """s a BULK_READ attempt waits beyond its status packets' wire time: the cycle's budget left after
+        ``elapsed_s`` shared among the attempts (``retries`` + 1), less their wire time, but never less than
+        ``bus_timeout_s`` plus the servos' return delays."""
+        from hardware_interface.protocol import status_length, wire_time_s
+
+        status_bytes = sum(status_length(max(ct.register(n).address + ct.register(n).size for n in names)
+                                         - min(ct.register(n).address for n in names))
+                           for names in self._request.values())
+        wire = wire_time_s(status_bytes, getattr(self.bus, "baud", 1_000_000))
+        attempts = self.settings.retries + 1
+        share = (self.settings.cycle_budget * self.period_s - elapsed_s) / attempts - wire
+        return max(self.settings.bus_timeout_s + self.return_delay_s, share)
+
+    def _bulk_read(self, start: float) -> dict:
+        """The cycle's BULK_READ, retried (up to ``retries`` times, each counted) only while the retry fits in the
+        cycle's budget (``cycle_budget`` of the period, judged by the failed attempt's duration): a cycle never
+        overruns its period by waiting out timeouts, so a silent bus costs one period per cycle and the watchdog's
+        count of cycles is a bound in wall-clock time (see ``HardwareSettings.watchdog_periods``)."""
+        from hardware_interface.errors import BusTimeout, ChecksumError
+
+        bus, port = self.bus, getattr(self.bus, "port", None)
+        saved = bus.retries, getattr(port, "timeout_ms", None)
+        bus.retries = 0
+        budget = self.settings.cycle_budget * self.period_s
+        if saved[1] is not None:
+            port.timeout_ms = 1000.0 * self.read_margin_s(time.monotonic() - start)
+        try:
+            for attempt in range(self.settings.retries + 1):
+                t0 = time.monotonic()
+                try:
+                    return bus.bulk_read(self._request)
+                except (BusTimeout, ChecksumError):
+                    now = time.monotonic()
+                    if attempt == self.settings.retries or (now - start) + (now - t0) > budget:
+                        raise
+                    bus.stats.retries += 1
+            raise AssertionError("unreachable")
+        finally:
+            bus.retries = saved[0]
+            if saved[1] is not None:
+                port.timeout_ms = saved[1]
 
     def _stats(self) -> tuple[int, int, int]:
         s = self.bus.stats
@@ -220,6 +292,8 @@ class ServoBusSystem(LeafSystem):
 
         if self.trip is not None:  # stopped already (the simulator was advanced again)
             return EventStatus.ReachedTermination(self, f"{self.trip.kind}: {self.trip.detail}")
+        if self.halted:  # another system's trip switched torque off
+            return EventStatus.ReachedTermination(self, "torque switched off")
         t = context.get_time()
         command = self.get_input_port(0).Eval(context)
         aux = context.get_discrete_state(self._aux).value().copy()
@@ -241,7 +315,7 @@ class ServoBusSystem(LeafSystem):
             if self.trip is None:
                 self._write_commands(command)
                 write_s = time.monotonic() - start
-                measurement = measurement_from_raw(self.layout, self.bus.bulk_read(self._request))
+                measurement = measurement_from_raw(self.layout, self._bulk_read(start))
                 read_s = time.monotonic() - start - write_s
         except (BusTimeout, ChecksumError) as e:
             # No valid status for watchdog_periods bus cycles in a row. (Counted in cycles, not wall-clock time: a
@@ -273,6 +347,6 @@ class ServoBusSystem(LeafSystem):
         aux[3], aux[4] = self.watchdog.missed, self.watchdog.total_missed
         discrete_state.set_value(self._aux, aux)
         if self.timing is not None:
-            self.timing.append((t, int(aux[2]) - 1, start - self._wall0, write_s, read_s, period,
+            self.timing.append((t + self.t_offset, int(aux[2]) - 1, start - self._wall0, write_s, read_s, period,
                                 *(a - b for a, b in zip(after, before)), int(valid)))
         return status

@@ -1,27 +1,40 @@
-"""The base measurement from the overhead camera, as a Drake LeafSystem.
+"""The base measurement from the overhead camera, as a Drake LeafSystem, and the camera opened for a run.
 
-Until a vision source is configured, every ``base.*`` output carries NaN ("not measured") and the
-``base.measured`` flag output is 0. A source is any object with ``latest() -> dict | None`` giving the newest
-estimate by port name (e.g. ``{"base.mark_position": [x, y]}``, SI); it is polled each bus period without
-blocking, and the flag turns 1 from the first estimate on.
+Without a vision source every ``base.*`` output carries NaN ("not measured") and the ``base.measured`` flag
+output is 0. A source is any object with ``latest() -> dict | None`` giving the newest estimate by port name
+(``{"base.mark_position": [x, y], "base.yaw_measured": [yaw], "frames": n}``, SI), e.g. the vision tracker
+``hardware_interface.vision.tracker.BaseMarkTracker``; it is polled each bus period without blocking. The
+outputs hold the newest estimate (NaN before the first); ``base.measured`` is 1 only while it is current: the
+newest frame the tracker processed saw the base's first mark (the estimate's ``frames`` equals the source's
+``frames``) and a frame arrived within ``stale_s``. The run's log shows the base pose only where the flag is 1.
+
+``open_camera(spec, calibration_file, params, camera)`` opens the source (``open_source``: ``kinect``,
+``camera:N``, a folder of frames or a video file), the calibration and the base marks of the model, and returns a
+tracker that is not started yet; a recording is replayed at its own frame times (``PacedSource``) from the
+moment the tracker starts, as the camera would have delivered it. Anything missing or unreadable is a one-line
+``IdseError`` before any port is opened.
 """
+
+import time
 
 import numpy as np
 from pydrake.systems.framework import LeafSystem
 
 BASE_OUTPUT_SIZES: dict[str, int] = {"base.mark_position": 2, "base.yaw_measured": 1}
 """Sizes of the base measurements a station may export (``diagrams.ports`` names which it does)."""
+STALE_S = 0.2
+"""s without a new camera frame after which the base is no longer measured (six frames at the Kinect's 30 Hz)."""
 
 
 class CameraBaseSystem(LeafSystem):
     """``base.*`` outputs named in ``names`` (NaN until measured) and the flag ``base.measured``."""
 
-    def __init__(self, names, period_s: float, source=None) -> None:
+    def __init__(self, names, period_s: float, source=None, stale_s: float = STALE_S) -> None:
         super().__init__()
         unknown = [n for n in names if n not in BASE_OUTPUT_SIZES]
         if unknown:
             raise ValueError(f"camera system: no size known for base output(s) {unknown}")
-        self.source = source
+        self.source, self.stale_s = source, stale_s
         self._groups = {}
         for name in names:
             group = self.DeclareDiscreteState(np.full(BASE_OUTPUT_SIZES[name], np.nan))
@@ -29,14 +42,84 @@ class CameraBaseSystem(LeafSystem):
             self._groups[name] = group
         self._flag = self.DeclareDiscreteState(1)
         self.DeclareStateOutputPort("base.measured", self._flag)
+        self._frames_seen = -1
+        self._frame_wall: float | None = None
         if source is not None:
             self.DeclarePeriodicDiscreteUpdateEvent(period_s, 0.0, self._poll)
 
     def _poll(self, context, discrete_state) -> None:
+        now = time.monotonic()
+        frames = getattr(self.source, "frames", None)
+        if frames != self._frames_seen or self._frame_wall is None:
+            self._frames_seen, self._frame_wall = frames, now
         estimate = self.source.latest()
         if not estimate:
+            discrete_state.set_value(self._flag, [0.0])
             return
         for name, group in self._groups.items():
             if name in estimate:
                 discrete_state.set_value(group, np.asarray(estimate[name], dtype=float))
-        discrete_state.set_value(self._flag, [1.0])
+        current = frames is None or estimate.get("frames", frames) >= frames
+        fresh = now - self._frame_wall <= self.stale_s
+        discrete_state.set_value(self._flag, [1.0 if current and fresh else 0.0])
+
+
+def base_pose_from_mark(mark_xy, yaw: float, mark_offset) -> np.ndarray:
+    """Base [x, y, yaw] from the world position of its first mark, the base yaw and the mark's base-frame offset."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    ox, oy = float(mark_offset[0]), float(mark_offset[1])
+    return np.array([mark_xy[0] - (c * ox - s * oy), mark_xy[1] - (s * ox + c * oy), yaw])
+
+
+class PacedSource:
+    """A recorded source replayed in real time: frame k is handed out no earlier than its time stamp after the
+    first ``read`` (a folder's frames at its fps, a video's at its own clock)."""
+
+    def __init__(self, source) -> None:
+        self.source = source
+        self._t0_wall: float | None = None
+        self._t0: float | None = None
+
+    def read(self):
+        item = self.source.read()
+        if item is None:
+            return None
+        if self._t0_wall is None:
+            self._t0_wall, self._t0 = time.monotonic(), float(item[0])
+        wait = self._t0_wall + (float(item[0]) - self._t0) - time.monotonic()
+        if wait > 0:
+            time.sleep(wait)
+        return item
+
+    def close(self) -> None:
+        self.source.close()
+
+
+def open_camera(spec: str, calibration_file: str, params, camera):
+    """A ``BaseMarkTracker`` (not started) on source ``spec`` with the calibration file, the model's base marks
+    and the scenario camera's mark colour band (``camera``: ``models.parameters.CameraParameters``)."""
+    from hardware_interface.vision.calibration import load_calibration
+    from hardware_interface.vision.pipeline import BlobConfig, HsvBand, mark_specs
+    from hardware_interface.vision.sources import RecordedSource, open_source
+    from hardware_interface.vision.tracker import BaseMarkTracker
+    from models.errors import IdseError
+    from systems.camera import base_mark_offsets
+
+    if not calibration_file:
+        raise IdseError("--calibration: a camera needs its calibration file (idse vision calibrate), got none "
+                        "(or set hardware.camera_calibration)")
+    calibration = load_calibration(calibration_file)
+    offsets = base_mark_offsets(params)
+    if "mark2" not in offsets:
+        raise IdseError("camera: the model has no second base mark ('mark2'), which the base yaw needs")
+    config = BlobConfig(bands=[HsvBand(list(camera.mark_hsv_lower), list(camera.mark_hsv_upper))],
+                        min_area_px=camera.min_blob_area_px)
+    source = open_source(spec, fps=camera.rate_hz)
+    if isinstance(source, RecordedSource):
+        first = source.read()  # a folder of unreadable images or an empty video fails here, before any torque
+        if first is None:
+            source.close()
+            raise IdseError(f"{spec}: the recording holds no frame")
+        source.close()
+        source = PacedSource(open_source(spec, fps=camera.rate_hz))
+    return BaseMarkTracker(source, calibration, mark_specs(offsets), config)

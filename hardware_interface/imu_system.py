@@ -6,7 +6,8 @@ the latest sample of each IMU, converted to SI at the edge with the MPU-6000 sen
 (``imu_base``, ``imu_ee``) ``.gyro`` (rad/s) and ``.accel`` (m/s^2, specific force), NaN until a first frame
 arrives; ``imu.status`` gives per IMU the age of its latest sample (s, inf before the first), frames received,
 and the parser's dropped, corrupted and out-of-order counters. The IMU watchdog
-(``HardwareSettings.imu_timeout_s``) ends the run when an IMU falls silent.
+(``HardwareSettings.imu_timeout``) ends the run when an IMU falls silent, switching torque off at once through
+``on_trip``.
 """
 
 import math
@@ -28,14 +29,19 @@ class ImuLinkSystem(LeafSystem):
     """Latest sample of each IMU from ``link`` (an ``ImuLink``, or None: no IMU port, outputs stay NaN)."""
 
     def __init__(self, link, imu: ImuParameters, period_s: float, timeout_s: float = math.inf,
-                 mounts: dict[int, str] | None = None) -> None:
+                 mounts: dict[int, str] | None = None, on_trip=None) -> None:
         super().__init__()
         self.link, self.imu, self.timeout_s = link, imu, timeout_s
+        self.on_trip = on_trip
+        """Called at once when the IMU watchdog trips (the station passes the bus system's torque-off)."""
+        self.torque_off_wall: float | None = None
+        """time.monotonic() when ``on_trip`` returned (None: no trip, or no ``on_trip``)."""
         self.mounts = dict(IMU_MOUNTS if mounts is None else mounts)
         self.trip: Trip | None = None
         self.trip_wall: float | None = None
         """time.monotonic() of the trip (torque goes off right after, when the simulator returns)."""
         self.saturated = 0
+        self._frames_before: dict[int, int] = {}
         self._last_wall: dict[int, float] = {}
         self._t0_wall: float | None = None
         self._state = {}
@@ -57,11 +63,19 @@ class ImuLinkSystem(LeafSystem):
         for k, mount in enumerate(self.mounts.values()):
             age = float(v[2 * k])
             out[f"{mount}_age_s"] = age if math.isfinite(age) else None  # None: no frame yet
-            out[f"{mount}_frames"] = int(v[2 * k + 1])
+            out[f"{mount}_frames"] = int(v[2 * k + 1]) + self._frames_before.get(list(self.mounts)[k], 0)
         for k, name in enumerate(COUNTER_FIELDS):
             out[name] = int(v[2 * len(self.mounts) + k])
         out["saturated"] = self.saturated
         return out
+
+    def continue_from(self, other: "ImuLinkSystem", other_context) -> None:
+        """Watch on from ``other``'s polls of the same link (the move to start's): its last frame times, first
+        poll and frame counts (``status`` adds them), so silence that began before the hand-over counts."""
+        self._last_wall, self._t0_wall = dict(other._last_wall), other._t0_wall
+        counts = other.status(other_context)
+        self._frames_before = {i: counts[f"{m}_frames"] for i, m in self.mounts.items()}
+        self.saturated = other.saturated
 
     def _counters(self) -> list[int]:
         parser = getattr(self.link, "parser", self.link)
@@ -82,6 +96,9 @@ class ImuLinkSystem(LeafSystem):
         except PortGone as e:
             self.trip_wall = now
             self.trip = Trip("imu_port_gone", str(e), context.get_time())
+            if self.on_trip is not None:
+                self.on_trip()
+                self.torque_off_wall = time.monotonic()
             return EventStatus.ReachedTermination(self, f"{self.trip.kind}: {self.trip.detail}")
         for frame in frames:
             if frame.imu_id not in self._state:
@@ -102,5 +119,8 @@ class ImuLinkSystem(LeafSystem):
                 self.trip_wall = now
                 self.trip = Trip("imu_watchdog", f"no frame from IMU {imu_id} ({self.mounts[imu_id]}) for "
                                                  f"{silent:.3f} s", context.get_time())
+                if self.on_trip is not None:
+                    self.on_trip()
+                    self.torque_off_wall = time.monotonic()
                 return EventStatus.ReachedTermination(self, f"{self.trip.kind}: {self.trip.detail}")
         return EventStatus.Succeeded()

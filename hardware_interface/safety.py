@@ -15,7 +15,8 @@ Each guard trips *before* its limit is reached:
   while the arm moves;
 - watchdog: ``watchdog_periods`` bus cycles in a row without a valid status (a timeout or a checksum error
   after the bounded retries);
-- IMU watchdog: with an IMU link, no frame from an IMU for ``imu_timeout_s``.
+- IMU watchdog: with an IMU link, no frame from an IMU for ``imu_timeout_periods`` IMU periods (or
+  ``imu_timeout_s``).
 """
 
 import math
@@ -23,22 +24,27 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from models.constraints import checked, integer, non_negative, positive
+from models.constraints import checked, in_range, integer, non_negative, positive
 
 
 @dataclass
 class HardwareSettings:
     """What a hardware run needs beyond a simulation scenario: bus timing, retries and the guards' margins."""
 
-    bus_timeout_s: float = checked(0.005, positive())
-    """s to wait for a status packet beyond its own wire time (the bus client adds that). 5 ms covers a USB
-    adapter's 1 ms latency timer and a loaded PC; a silent servo then costs about one 10 ms bus period per cycle
-    (the timeout and one retry)."""
+    bus_timeout_s: float = checked(0.002, positive())
+    """s to wait for a BULK_READ's status packets beyond their wire time (the bus client adds that) and the
+    servos' return delays (read at start-up). 2 ms covers a USB adapter set to a 1 ms latency timer (FTDI's
+    default is 16 ms: set it to 1) and a loaded PC; a failed read then ends about 4 ms into a 10 ms cycle."""
     retries: int = checked(1, integer(0, 5))
-    """Retries of an instruction after a timeout or checksum error, within one bus cycle; each is counted."""
+    """Retries of an instruction after a timeout or checksum error, each counted; in a bus cycle only while the
+    retry fits in ``cycle_budget`` of the period."""
+    cycle_budget: float = checked(0.9, in_range(0.1, 1.0))
+    """Share of the bus period a cycle may spend on its SYNC_WRITE, BULK_READ and their retries."""
     watchdog_periods: int = checked(2, integer(1, 100))
-    """Bus cycles in a row without a valid status that stop the run (2: torque off at most three periods after
-    the fault began)."""
+    """Bus cycles in a row without a valid status that stop the run. A cycle never outlasts its period (retries
+    only within ``cycle_budget``), so with 2 torque goes off within three bus periods of a fault: at most one
+    period until the next cycle starts, one failed cycle, the second failed cycle's write and read (about 4 ms at
+    the defaults), then the broadcast torque-off."""
     joint_margin_deg: float = checked(2.0, non_negative())
     """deg kept between any joint and its limit."""
     lookahead_periods: float = checked(2.0, non_negative())
@@ -50,15 +56,36 @@ class HardwareSettings:
     against sustained overload (heating), not the single-sample spikes a goal step gives the present current."""
     air_supply_reserve_s: float = checked(2.0, non_negative())
     """s before the air tank runs out at which the run stops."""
-    imu_timeout_s: float = checked(0.1, positive())
-    """s without a frame from an IMU (when an IMU port is given) that stop the run: ten frames at 100 Hz, so a
-    lossy XBee link (a fifth of the frames lost) trips it about once in 10^7 frames."""
+    imu_timeout_periods: float = checked(3.0, positive())
+    """IMU frame periods (of ``instrumentation.imu.rate_hz``) without a frame from an IMU (when an IMU port is
+    given) that stop the run: 3 (30 ms at 100 Hz) notices a dead link within three periods. A lossy XBee link
+    loses frames in runs: with a fifth of the frames lost independently, three in a row go missing about once in
+    125 frames, so such a link needs about 12 (a run of 12 losses: once in 10^8 frames)."""
+    imu_timeout_s: float = checked(0.0, non_negative())
+    """s without a frame that stop the run, if positive; 0 (default): ``imu_timeout_periods`` IMU periods."""
     read_current: bool = True
     """Read the current register (addresses 68-69) each cycle. It stretches each active servo's BULK_READ block
     from 8 to 34 bytes (about 0.26 ms more per servo at 1 Mbps); without it ``arm.current_measured`` is NaN and
     the current guard is off."""
     start_tolerance_deg: float = checked(5.0, positive())
-    """deg the measured start pose may differ from the plan's start before torque goes on."""
+    """deg the measured start pose may differ from the plan's start before torque goes on, when the move to start
+    is off (``move_to_start_speed_deg_s`` = 0)."""
+    move_to_start_speed_deg_s: float = checked(10.0, non_negative())
+    """deg/s, peak joint speed of the move to start: after start-up the powered servos are driven in position mode
+    from their present angles to the plan's start (held locked joints to their locked angle) along a quintic
+    profile, the joint that has farthest to go at this peak speed; 0: no move, the arm must already lie within
+    ``start_tolerance_deg`` of the start."""
+    move_to_start_settle_s: float = checked(0.3, non_negative())
+    """s the servos hold the start pose after the move before the plan clock starts."""
+    camera: str = ""
+    """The overhead camera's source for the base pose (as ``idse hardware run --camera`` takes it: ``kinect``,
+    ``camera:N``, a folder of frames or a video file); empty: no camera, the base is not measured."""
+    camera_calibration: str = ""
+    """The camera's calibration file (``idse vision calibrate``); empty: ``instrumentation.camera.calibration_file``."""
+
+    def imu_timeout(self, imu_rate_hz: float) -> float:
+        """s of silence from an IMU that stop the run at the IMU's frame rate."""
+        return self.imu_timeout_s if self.imu_timeout_s > 0 else self.imu_timeout_periods / imu_rate_hz
 
 
 @dataclass

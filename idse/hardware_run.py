@@ -1,15 +1,17 @@
 """A scenario run on the arm's servos (or the emulator), alone or with the simulation beside it (IDSE mode).
 
-Order of a run: open the ports; plan, tune and build (``diagrams.idse_mode``); start the servos (registers
-written and read back, start pose checked, torque on: ``hardware_interface.bus_startup``); advance the
-simulator at real time, writing ``log.csv`` and ``timing.csv`` row by row into the staging folder; then, however
-the run ended, torque off (and signals ignored while it goes off), and write the remaining outputs.
+Order of a run: open the camera (``--camera``) and its calibration, then the ports; plan, tune and build
+(``diagrams.idse_mode``); start the servos (registers written and read back, the move to start checked against
+the joint limits, or the start pose against ``start_tolerance_deg``, torque on: ``hardware_interface.bus_startup``);
+the move to start (``hardware_interface.move_to_start``, its cycles in ``timing.csv`` only); start the camera's
+tracker and advance the simulator at real time, writing ``log.csv`` and ``timing.csv`` row by row into the staging
+folder; then, however the run ended, torque off (and signals ignored while it goes off), and write the remaining
+outputs.
 
 How it ended is the exit status: 0 done, 1 stopped by a guard or a fault (``faults.json`` says which), 130
 interrupted (SIGINT or SIGTERM), 2 a user error before anything moved (one line, nothing written).
 """
 
-import json
 import math
 import signal
 import sys
@@ -18,11 +20,18 @@ import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
-
-from diagrams.scenario import Scenario, scenario_yaml
-
-EXIT_DONE, EXIT_STOPPED, EXIT_INTERRUPTED = 0, 1, 130
+from diagrams.scenario import Scenario
+from idse.hardware_outputs import (  # noqa: F401 - the run's outputs, re-exported
+    EXIT_DONE,
+    EXIT_INTERRUPTED,
+    EXIT_STOPPED,
+    _startup_fault,
+    bus_summary,
+    camera_summary,
+    summarize_hardware,
+    write_hardware_outputs,
+    write_measured_replay,
+)
 
 
 class RunInterrupted(KeyboardInterrupt):
@@ -44,6 +53,8 @@ class Outcome:
     """time.monotonic() (CLOCK_MONOTONIC, the same in every process of the machine) when a guard or fault tripped."""
     torque_off_monotonic_s: float | None = None
     """time.monotonic() when the torque-off packets had been sent (acknowledged or not)."""
+    move: dict | None = None
+    """The move to start (``MoveResult.as_dict``), or None without one."""
 
 
 def _raise_interrupt(signum, frame):
@@ -108,8 +119,9 @@ def open_ports(port: str, baud: int, imu_port: str | None, settings):
     return bus, imu
 
 
-def run_hardware(run, bus, first, stage: Path, progress: bool) -> tuple[Outcome, object]:
-    """Advance the built run from the start-up read ``first``; torque off however it ends. (outcome, rows)"""
+def run_hardware(run, bus, first, stage: Path, progress: bool, vision=None) -> tuple[Outcome, object]:
+    """The move to start (``hardware.move_to_start_speed_deg_s`` > 0), then the built run from its last read (or
+    from the start-up read ``first``); torque off however it ends. (outcome, rows)"""
     from diagrams.idse_mode import RowRecorder, hardware_columns, initialize_hardware_run
     from hardware_interface.errors import BusError
     from hardware_interface.timing import CsvRows
@@ -120,12 +132,31 @@ def run_hardware(run, bus, first, stage: Path, progress: bool) -> tuple[Outcome,
     old = {s: signal.signal(s, _raise_interrupt) for s in (signal.SIGINT, signal.SIGTERM)}
     wall0 = time.perf_counter()
     recorder = None
+    move = None
     off = time.monotonic()
     try:
-        simulator = initialize_hardware_run(run, first)
-        recorder = RowRecorder(run, rows)
-        simulator.set_monitor(recorder)
-        advance(simulator, run.scenario.end_time, sys.stderr if progress else _Null())
+        settings = run.scenario.hardware
+        if settings.move_to_start_speed_deg_s > 0:
+            from hardware_interface.move_to_start import move_to_start
+
+            move = move_to_start(bus, run.params, station.layout, run.plan.q[0], settings,
+                                 run.scenario.instrumentation.bus.period_s, run.params.base.air_supply_s,
+                                 station.bus_system.timing, station.bus_system.return_delay_s,
+                                 station.imu_system.link, run.scenario.instrumentation.imu)
+            outcome.move = move.as_dict()
+            first = move.first
+            station.bus_system.continue_from(move.bus_system)
+            if move.imu_system is not None:
+                station.imu_system.continue_from(move.imu_system, move.imu_system.final_context)
+            if run.controller.command_mode == "current":
+                station.bus_system.torque_mode_ids = list(station.layout.ids)
+        if move is None or move.trip is None:
+            simulator = initialize_hardware_run(run, first)
+            recorder = RowRecorder(run, rows)
+            simulator.set_monitor(recorder)
+            if vision is not None:
+                vision.start()
+            advance(simulator, run.scenario.end_time, sys.stderr if progress else _Null())
     except RunInterrupted as e:
         outcome.status = EXIT_INTERRUPTED
         outcome.faults.append({"kind": "interrupted", "detail": f"{e.signame} received", "t": _now(run)})
@@ -144,23 +175,35 @@ def run_hardware(run, bus, first, stage: Path, progress: bool) -> tuple[Outcome,
             outcome.torque_off_failed = bus.torque_off_all(station.layout.all_ids)
             off = time.monotonic()
             outcome.wall_s = time.perf_counter() - wall0
+            if vision is not None:
+                vision.close()
             if recorder is not None and run.simulator is not None:
                 recorder.record(run.simulator.get_context())  # the last cycle (a terminating one is not monitored)
             rows.close()
         finally:
             for s, handler in old.items():
                 signal.signal(s, handler)
-    for system in (station.bus_system, station.imu_system):
+    moved = () if move is None else tuple(s for s in (move.bus_system, move.imu_system) if s is not None)
+    for system in (station.bus_system, station.imu_system, *moved):
         if system.trip is not None:
             if outcome.status != EXIT_INTERRUPTED:
                 outcome.status = EXIT_STOPPED
-            outcome.faults.insert(0, system.trip.as_dict())
+            fault = system.trip.as_dict()
+            if system in moved:  # on timing.csv's clock: negative, before the plan's start
+                fault.update(phase="move_to_start", t=fault["t"] + move.bus_system.t_offset)
+            outcome.faults.insert(0, fault)
     bus_system, imu_system = station.bus_system, station.imu_system
     outcome.torque_off_monotonic_s = off
     if bus_system.trip is not None:
         outcome.trip_monotonic_s, outcome.torque_off_monotonic_s = bus_system.trip_wall, bus_system.torque_off_wall
     elif imu_system.trip is not None:
         outcome.trip_monotonic_s = imu_system.trip_wall
+        if imu_system.torque_off_wall is not None:
+            outcome.torque_off_monotonic_s = imu_system.torque_off_wall
+    elif move is not None and move.trip is not None:
+        tripped = move.bus_system if move.bus_system.trip is not None else move.imu_system
+        outcome.trip_monotonic_s = tripped.trip_wall
+        outcome.torque_off_monotonic_s = move.bus_system.torque_off_wall
     if outcome.trip_monotonic_s is not None:
         outcome.torque_off_s_after_trip = outcome.torque_off_monotonic_s - outcome.trip_monotonic_s
     return outcome, rows
@@ -181,166 +224,62 @@ def _now(run) -> float:
     return float(run.simulator.get_context().get_time()) if run.simulator is not None else 0.0
 
 
-def bus_summary(run, timing, bus, port: str, baud: int) -> dict:
-    from hardware_interface.timing import period_jitter
+def camera_for(scenario: Scenario, camera: str | None = None, calibration: str | None = None):
+    """The base tracker of ``camera`` (else ``hardware.camera``) with ``calibration`` (else
+    ``hardware.camera_calibration``, else ``instrumentation.camera.calibration_file``), or None without a camera;
+    a one-line IdseError when either cannot be used."""
+    from hardware_interface.camera_system import open_camera
+    from models.configurations import load_parameters
 
-    period = run.scenario.instrumentation.bus.period_s
-    stats = bus.stats
-    out = {"port": port, "baud": baud, "period_s": period,
-           "retries": stats.retries, "timeouts": stats.timeouts, "checksum_errors": stats.checksum_errors,
-           "servo_errors": stats.servo_errors,
-           "cycles": len(timing), "invalid_cycles": int(np.sum(timing.column("valid") == 0)) if len(timing) else 0,
-           "first_cycle_monotonic_s": run.station.bus_system.first_cycle_monotonic}
-    if len(timing) > 1:
-        out.update(period_jitter(timing.column("period_s"), period))
-        for name in ("write_s", "read_s"):
-            values = timing.column(name)
-            values = values[np.isfinite(values)]
-            if len(values):
-                out[f"{name[:-2]}_median_s"] = float(np.median(values))
-                out[f"{name[:-2]}_p99_s"] = float(np.percentile(values, 99))
-    return out
+    spec = camera or scenario.hardware.camera
+    if not spec:
+        if calibration:
+            from models.errors import IdseError
 
-
-def summarize_hardware(run, log, outcome: Outcome, bus_info: dict, registers: dict) -> dict:
-    from idse.report.logs import summary_metrics
-
-    joints = list(run.plan.joint_names)
-    hw = {k: v for k, v in summary_metrics(log).items() if "joint_tracking" in k or k == "duration_s"}
-    summary = {
-        "mode": run.mode,
-        "scenario": run.scenario.name, "config": run.scenario.config, "scheme": run.scenario.controller.scheme,
-        "joints": joints,
-        "status": {EXIT_DONE: "done", EXIT_STOPPED: "stopped", EXIT_INTERRUPTED: "interrupted"}[outcome.status],
-        "exit_status": outcome.status,
-        "stopped_by": outcome.faults[0] if outcome.faults else None,
-        "planned_end_s": run.scenario.end_time,
-        "wall_time_s": outcome.wall_s,
-        "realtime_factor": (hw.get("duration_s", 0.0) / outcome.wall_s) if outcome.wall_s > 0 else None,
-        "bus": bus_info,
-        "imu": run.station.imu_system.status(run.station.imu_system.GetMyContextFromRoot(run.simulator.get_context()))
-        if run.simulator is not None else {},
-        "servo_registers": registers,
-        "gains": run.gains,
-        "torque_off_unacknowledged": outcome.torque_off_failed,
-        **hw,
-    }
-    if run.sim is not None and len(log):
-        diff = {}
-        for j in joints:
-            e = np.degrees(log[f"q_{j}"] - log[f"sim_q_{j}"])
-            diff[f"joint_rms_difference_deg_{j}"] = float(np.sqrt(np.mean(e**2)))
-        sim_err = [np.degrees(log[f"sim_q_{j}"] - log[f"q_ref_{j}"]) for j in joints]
-        summary["simulation"] = {
-            "joint_tracking_error_rms_deg": float(np.sqrt(np.mean(np.concatenate(sim_err) ** 2))),
-            **diff,
-        }
-    return summary
-
-
-def write_hardware_outputs(run, log, summary: dict, outcome: Outcome, stage: Path) -> None:
-    """Everything but the row files into the staging folder (summary.json last, by ``staged_output``)."""
-    from idse.report.logs import write_csv, write_mat
-    from idse.report.plots import write_case_study_plots
-    from models.arm_sdf import arm_sdf
-    from models.fileio import atomic_write_text
-    from models.plant import make_plant
-
-    write_csv(log, stage / "log.csv")  # the full log (with sim_ columns) replaces the row-by-row one
-    write_mat(log, stage / "log.mat")
-    atomic_write_text(stage / "scenario.yaml", scenario_yaml(run.scenario))
-    atomic_write_text(stage / "model.sdf", arm_sdf(run.params))
-    handles = make_plant(run.params)
-    outputs = run.scenario.outputs
-    if outputs.plots and len(log):
-        from idse.report.logs import RunLog
-
-        measured = {k: v for k, v in log.columns.items() if k == "t" or not np.all(np.isnan(v))}
-        plot_log = RunLog(measured, log.joint_names, log.metadata)
-        q0 = handles.positions(run.plan.base[0], run.plan.q[0])
-        write_case_study_plots(plot_log, handles, q0, stage, params=run.params)
-        if run.sim is not None:
-            from idse.hardware_plots import write_hardware_vs_sim
-
-            write_hardware_vs_sim(log, stage / "hardware_vs_simulation.png")
-    if outputs.replay and len(log) > 1:
-        summary["replay_base"] = write_measured_replay(run, log, handles, stage)
-    if outputs.diagram_svg:
-        from idse.run import write_block_diagram
-
-        write_block_diagram(run, stage, summary)
-    if run.tuning is not None:
-        atomic_write_text(stage / "tuning.json", json.dumps(run.tuning.as_dict(), indent=2, default=float))
-    if outcome.faults:
-        atomic_write_text(stage / "faults.json", json.dumps({
-            "exit_status": outcome.status, "faults": outcome.faults,
-            "torque_off_unacknowledged": outcome.torque_off_failed, "bus": summary["bus"],
-            "trip_monotonic_s": outcome.trip_monotonic_s, "torque_off_monotonic_s": outcome.torque_off_monotonic_s,
-            "torque_off_s_after_trip": outcome.torque_off_s_after_trip,
-            "last_row_t": float(log.t[-1]) if len(log) else None}, indent=2, default=float))
-    atomic_write_text(stage / "summary.json", json.dumps(summary, indent=2, default=float))
-
-
-def write_measured_replay(run, log, handles, stage: Path) -> str:
-    """replay.html of the measured joints; the base pose is the measured one where the camera gives it, else the
-    simulated one (IDSE mode), else the plan's. Returns which base pose was used."""
-    from idse.report.replay import write_replay_from_states
-    from idse.run import make_meshcat
-
-    t = log.t
-    joints = np.column_stack([log[f"q_{j}"] for j in log.joint_names])
-    base = np.column_stack([log["base_x"], log["base_y"], log["base_yaw"]])
-    source = "measured"
-    if np.any(np.isnan(base)):
-        if run.sim is not None:
-            base = np.column_stack([log["sim_base_x"], log["sim_base_y"], log["sim_base_yaw"]])
-            source = "simulated"
-        else:
-            traj = run.plan.base_trajectory()
-            base = np.array([traj.value(min(tk, traj.end_time())).ravel()[:3] for tk in t])
-            source = "planned"
-    q = np.column_stack([handles.positions(base[k], joints[k]) for k in range(len(t))])
-    write_replay_from_states(run.params, t, q, make_meshcat(live=False), stage / "replay.html")
-    return source
-
-
-def _startup_fault(run, error, failed: list[int], stage: Path, out: Path) -> tuple[int, dict, list[Path]]:
-    """A bus failure during start-up: summary.json and faults.json say so, no log (nothing ran)."""
-    from models.fileio import atomic_write_text
-
-    fault = {"kind": "startup", "detail": str(error), "t": 0.0}
-    summary = {"mode": run.mode, "scenario": run.scenario.name, "config": run.scenario.config,
-               "scheme": run.scenario.controller.scheme, "joints": list(run.plan.joint_names), "status": "stopped",
-               "exit_status": EXIT_STOPPED, "stopped_by": fault, "bus": {}, "torque_off_unacknowledged": failed}
-    atomic_write_text(stage / "scenario.yaml", scenario_yaml(run.scenario))
-    atomic_write_text(stage / "faults.json", json.dumps({"exit_status": EXIT_STOPPED, "faults": [fault],
-                                                         "torque_off_unacknowledged": failed}, indent=2))
-    atomic_write_text(stage / "summary.json", json.dumps(summary, indent=2, default=float))
-    return EXIT_STOPPED, summary, [out / name for name in ("faults.json", "scenario.yaml", "summary.json")]
+            raise IdseError("--calibration: given without a camera (--camera SOURCE)")
+        return None
+    calib = calibration or scenario.hardware.camera_calibration or scenario.instrumentation.camera.calibration_file
+    params = load_parameters(scenario.config, scenario.params_file or None)
+    return open_camera(spec, calib, params, scenario.instrumentation.camera)
 
 
 def execute_hardware_run(scenario: Scenario, out, port: str, baud: int = 1_000_000, imu_port: str | None = None,
-                         both: bool = False, progress: bool = True) -> tuple[int, dict, list[Path]]:
-    """The whole run into ``out``; (exit status, summary, files written)."""
+                         both: bool = False, progress: bool = True, camera: str | None = None,
+                         calibration: str | None = None) -> tuple[int, dict, list[Path]]:
+    """The whole run into ``out``; (exit status, summary, files written). ``camera``/``calibration`` override the
+    scenario's ``hardware.camera``/``hardware.camera_calibration``."""
     from diagrams.idse_mode import build_hardware_run, hardware_log
-    from hardware_interface.bus_startup import start_servos
+    from hardware_interface.bus_startup import return_delay_s, start_servos
     from hardware_interface.errors import BusError
     from hardware_interface.timing import timing_log
     from models.fileio import check_output_dir, staged_output
 
     settings = scenario.hardware
     check_output_dir(out)
-    bus, imu = open_ports(port, baud, imu_port, settings)
+    vision = camera_for(scenario, camera, calibration)  # a bad source or calibration: before any port opens
+    try:
+        bus, imu = open_ports(port, baud, imu_port, settings)
+    except BaseException:
+        if vision is not None:
+            vision.source.close()
+        raise
     old_int = signal.getsignal(signal.SIGINT)
     old_term = signal.signal(signal.SIGTERM, _raise_interrupt)  # from here on SIGTERM also ends in torque off
     try:
         with staged_output(Path(out)) as stage:
             timing = timing_log(stage / "timing.csv")
-            run = build_hardware_run(scenario, bus, imu, both=both, settings=settings, timing=timing)
+            run = build_hardware_run(scenario, bus, imu, both=both, settings=settings, timing=timing,
+                                     vision=vision)
+            check = None
+            if settings.move_to_start_speed_deg_s > 0:
+                from hardware_interface.move_to_start import check_move
+
+                def check(b, run=run):
+                    check_move(b, run.params, run.station.layout, run.plan.q[0])
             try:
                 first, registers = start_servos(bus, run.station.layout, run.controller.command_mode,
                                                 run.controller.firmware_registers, run.plan.q[0],
-                                                settings.start_tolerance_deg)
+                                                settings.start_tolerance_deg, move=check)
             except BusError as e:  # the bus failed before anything moved: a fault (exit 1), not a user error
                 _release_port(bus)
                 failed = bus.torque_off_all(run.station.layout.all_ids)
@@ -349,7 +288,12 @@ def execute_hardware_run(scenario: Scenario, out, port: str, baud: int = 1_000_0
                 _release_port(bus)
                 bus.torque_off_all(run.station.layout.all_ids)
                 raise
-            outcome, rows = run_hardware(run, bus, first, stage, progress)
+            try:
+                run.station.bus_system.return_delay_s = return_delay_s(bus, run.station.layout)
+            except BusError as e:
+                _release_port(bus)
+                return _startup_fault(run, e, bus.torque_off_all(run.station.layout.all_ids), stage, Path(out))
+            outcome, rows = run_hardware(run, bus, first, stage, progress, vision)
             # The servos are off and the rows on disk: write the rest to the end (a signal now would drop the
             # staged files), then the handlers come back in the finally below.
             for s in (signal.SIGINT, signal.SIGTERM):
@@ -357,6 +301,8 @@ def execute_hardware_run(scenario: Scenario, out, port: str, baud: int = 1_000_0
             timing.close()
             log = hardware_log(run, rows)
             summary = summarize_hardware(run, log, outcome, bus_summary(run, timing, bus, port, baud), registers)
+            summary["move_to_start"] = outcome.move
+            summary["camera"] = camera_summary(vision, log)
             write_hardware_outputs(run, log, summary, outcome, stage)
             files = sorted(p.name for p in stage.iterdir())
     finally:
@@ -365,4 +311,6 @@ def execute_hardware_run(scenario: Scenario, out, port: str, baud: int = 1_000_0
         bus.close()
         if imu is not None:
             imu.close()
+        if vision is not None:
+            vision.source.close()
     return outcome.status, summary, [Path(out) / f for f in files]

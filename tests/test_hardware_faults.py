@@ -43,7 +43,9 @@ def _assert_torque_off_within_three_periods(out, onset: float, watched_off: floa
                                             extra_cycles: int = 0) -> None:
     """At most three bus cycles start after the fault's onset up to the one that trips, and torque is seen off on the
     emulated servos before the next cycle would start (the loop's own periods: on a loaded machine a wall-clock
-    period stretches, a cycle does not)."""
+    period stretches, a cycle does not). In wall-clock time: torque is seen off within three bus periods (plus
+    ``extra_cycles`` of them) of the onset whenever the loop kept its schedule over those cycles (no period
+    stretched past 1.5 periods by a starved process, which timing.csv shows)."""
     from idse.report.logs import read_csv
 
     faults = read_json(out / "faults.json")
@@ -53,11 +55,20 @@ def _assert_torque_off_within_three_periods(out, onset: float, watched_off: floa
     after = (timing["start_s"] + wall0 > onset) & (timing["t"] <= trip_t + 1e-9)
     assert int(np.sum(after)) <= 3 + extra_cycles, (int(np.sum(after)), timing["t"][after])
     assert watched_off is not None and watched_off - faults["trip_monotonic_s"] <= PERIOD
-    print(f"fault to torque off: {int(np.sum(after))} cycles, {1000 * (watched_off - onset):.1f} ms wall")
+    wall = watched_off - onset
+    periods = timing["period_s"][after]
+    periods = periods[np.isfinite(periods)]
+    on_schedule = bool(np.all(periods < 1.5 * PERIOD))
+    longest = 1000 * float(np.max(periods, initial=0.0))
+    print(f"fault to torque off: {int(np.sum(after))} cycles, {1000 * wall:.1f} ms wall, "
+          f"{'on schedule' if on_schedule else 'loop starved'} (longest period {longest:.1f} ms)")
+    if on_schedule:
+        assert wall <= (3 + extra_cycles) * PERIOD, (wall, periods)
 
 
-def _inject_mid_run(emu, watch, action, after_s: float = 0.5) -> float:
-    """Wait for torque on plus ``after_s``, apply ``action(emu)``; returns the monotonic time it took effect."""
+def _inject_mid_run(emu, watch, action, after_s: float = 1.0) -> float:
+    """Wait for torque on plus ``after_s`` (past the move to start's 0.5 s: 0.2 s of move, 0.3 s of settling),
+    apply ``action(emu)``; returns the monotonic time it took effect."""
     watch.wait_on()
     time.sleep(after_s)
     action(emu)
@@ -106,7 +117,7 @@ def test_servo_fault_mid_run_turns_torque_off_within_three_bus_periods(tmp_path,
     assert code == 1, err
     faults = read_json(tmp_path / "faults.json")
     first = faults["faults"][0]
-    assert first["kind"] == kind and needle in first["detail"]
+    assert first["kind"] == kind and needle in first["detail"], first
     _assert_torque_off_within_three_periods(tmp_path, onset, watch.off_at)
     _assert_log_intact_up_to(tmp_path, first["t"])
     summary = read_json(tmp_path / "summary.json")
@@ -158,17 +169,17 @@ def test_port_vanishing_mid_run_ends_it_within_three_bus_periods(tmp_path):
 
 
 def test_imu_frames_lost_mid_run_trip_the_imu_watchdog(tmp_path):
-    timeout = 0.03
+    timeout = 3 / 100.0  # the default: three frame periods at the scenario's 100 Hz IMU rate
 
     def act(e):
         e.fault_state.imu_loss = 1.0
 
-    code, err, onset, watch, emu = _run_with_fault(tmp_path, act, None,
-                                                   overrides=[f"hardware.imu_timeout_s={timeout}"])
+    code, err, onset, watch, emu = _run_with_fault(tmp_path, act, None)
     assert code == 1, err
     faults = read_json(tmp_path / "faults.json")
     assert faults["faults"][0]["kind"] == "imu_watchdog"
-    # Silence is noticed after the IMU timeout; torque is then off within three bus periods.
+    # Silence is noticed after the IMU timeout; torque is then off within three bus periods (at once, in the cycle
+    # that notices it).
     _assert_torque_off_within_three_periods(tmp_path, onset, watch.off_at, extra_cycles=round(timeout / PERIOD))
     _assert_log_intact_up_to(tmp_path, faults["faults"][0]["t"])
 
@@ -176,7 +187,8 @@ def test_imu_frames_lost_mid_run_trip_the_imu_watchdog(tmp_path):
 def test_lossy_imu_link_counts_dropped_frames_and_keeps_running(tmp_path):
     emu = emulator_for(faults=["imu-loss:0.2"])
     try:
-        code, out, err = finish(start_run(emu, tmp_path, duration=1.5))
+        # A link that loses a fifth of its frames needs a longer IMU watchdog than the default three periods.
+        code, out, err = finish(start_run(emu, tmp_path, duration=1.5, overrides=["hardware.imu_timeout_periods=12"]))
     finally:
         emu.stop()
     assert code == 0, err
@@ -194,7 +206,7 @@ def test_signal_mid_run_leaves_torque_off_and_exits_130(tmp_path, sig):
     try:
         proc = start_run(emu, tmp_path, duration=RUN_S + 3.0)
         watch.wait_on()
-        time.sleep(0.5)
+        time.sleep(1.0)  # past the move to start
         proc.send_signal(sig)
         sent = time.monotonic()
         code, out, err = finish(proc)

@@ -150,7 +150,10 @@ def test_case_study_tracks_its_plan_on_the_emulator_and_writes_a_run_folder(tmp_
         assert abs(p_registers[sid] - p_expected) <= 1.0, (sid, p_registers[sid], p_expected)
     summary = read_json(tmp_path / "summary.json")
     assert summary["mode"] == "hardware" and summary["status"] == "done"
-    assert summary["bus"]["cycles"] == len(read_csv(tmp_path / "timing.csv")) == round(duration / 0.01)
+    timing = read_csv(tmp_path / "timing.csv")
+    in_run = timing.t >= 0  # the move to start's cycles come first, at negative times
+    assert summary["bus"]["cycles"] == int(np.sum(in_run)) == round(duration / 0.01)
+    assert summary["bus"]["move_to_start_cycles"] == int(np.sum(~in_run)) and np.all(np.diff(timing.t) > 0)
 
 
 def test_a_port_that_cannot_be_opened_is_a_one_line_error_with_nothing_written(tmp_path):

@@ -1,4 +1,5 @@
-"""``idse hardware run SCENARIO --port PORT [--imu-port P] [--baud B] [--both] --out DIR [--set k=v]``."""
+"""``idse hardware run SCENARIO --port PORT [--imu-port P] [--camera SOURCE [--calibration FILE]] [--baud B]
+[--both] --out DIR [--set k=v]``."""
 
 import argparse
 import json
@@ -14,6 +15,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--port", required=True, help="servo bus: a device path (/dev/ttyUSB0, a pty) or a pyserial URL "
                                                  "(socket://127.0.0.1:PORT)")
     p.add_argument("--imu-port", default=None, help="IMU link (XBee) port; without it the IMU outputs are NaN")
+    p.add_argument("--camera", default=None, metavar="SOURCE",
+                   help="overhead camera for the base pose: kinect, camera:N (a video device), a folder of frames or "
+                        "a video file (replayed at its frame times); default: the scenario's hardware.camera, "
+                        "else none (base pose NaN)")
+    p.add_argument("--calibration", default=None, metavar="FILE",
+                   help="the camera's calibration (idse vision calibrate); default: hardware.camera_calibration, "
+                        "else instrumentation.camera.calibration_file")
     p.add_argument("--baud", type=int, default=None,
                    help="bus baud rate (default: the scenario's instrumentation.bus.baud_rate, 1000000)")
     p.add_argument("--both", action="store_true",
@@ -41,6 +49,14 @@ def format_summary(summary: dict, out: str, files) -> str:
         lines.append(f"  bus loop           {bus['rate_hz']:8.1f} Hz, p99 period jitter "
                      f"{bus['jitter_p99_s'] * 1000:.2f} ms, {bus['invalid_cycles']} invalid of {bus['cycles']} "
                      f"cycles, {bus['retries']} retries")
+    if summary.get("move_to_start"):
+        move = summary["move_to_start"]
+        lines.append(f"  move to start      {move['duration_s']:8.2f} s, ended {move['max_error_deg']:.2f} deg "
+                     "from the start pose")
+    if summary.get("camera"):
+        cam = summary["camera"]
+        lines.append(f"  camera             {cam['frames']:8d} frames, base measured in {cam['rows_measured']} of "
+                     f"{cam['rows']} rows" + (f" (camera failed: {cam['error']})" if cam["error"] else ""))
     lines.append(f"  wrote {len(files)} files to {out}")
     return "\n".join(lines)
 
@@ -58,7 +74,8 @@ def run(args: argparse.Namespace) -> int:
     if baud <= 0:
         raise IdseError(f"--baud: must be positive, got {baud}")
     status, summary, files = execute_hardware_run(scenario, args.out, args.port, baud, args.imu_port, args.both,
-                                                  progress=not args.quiet)
+                                                  progress=not args.quiet, camera=args.camera,
+                                                  calibration=args.calibration)
     if args.json:
         print(json.dumps(summary, indent=2, default=float))
     else:
