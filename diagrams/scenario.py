@@ -5,15 +5,31 @@ No ``from __future__ import annotations`` here: pydrake reads the real field typ
 """
 
 import dataclasses
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import yaml
 
+from hardware_interface.safety import HardwareSettings  # the hardware run's settings (idse hardware run)
+from models.configurations import configuration_names
+from models.constraints import (
+    checked,
+    each,
+    file_or_empty,
+    finite,
+    in_range,
+    integer,
+    non_negative,
+    one_of,
+    one_of_late,
+    positive,
+    show,
+    text,
+    validate,
+)
 from models.errors import IdseError
 from models.parameters import BusParameters, CameraParameters, ImuParameters
-from models.yamlio import dump_typed, loads_typed, parse_yaml_text
+from models.yamlio import dump_typed, loads_typed, parse_yaml_text, read_text
 from planning.spec import PathSpec, TrajectorySpec
 from tuning.criteria import TuningSpec
 
@@ -24,35 +40,39 @@ PLAN_SOURCES = ("offline", "gjm_online")
 class GainSettings:
     """Joint gains in SI (V/rad, V/(rad s), V s/rad); empty lists mean 'use the tuner's result'."""
 
-    kp: list[float] = field(default_factory=list)
-    ki: list[float] = field(default_factory=list)
-    kd: list[float] = field(default_factory=list)
+    kp: list[float] = checked(each(in_range(0.0, 1e6, unit="V/rad")), default_factory=list)
+    ki: list[float] = checked(each(in_range(0.0, 1e6, unit="V/(rad s)")), default_factory=list)
+    kd: list[float] = checked(each(in_range(0.0, 1e6, unit="V s/rad")), default_factory=list)
 
 
 @dataclass
 class ControllerSettings:
     """Which control scheme runs, with which gains, fed by which reference source."""
 
-    scheme: str = "firmware_pid"
-    """firmware_pid (the tuned PID loaded onto the servos, as in the paper) | digital_pid (PC-side PID at the
-    servo rate, voltage mode) | computed_torque (model-based, torque mode) | a user-registered scheme."""
+    scheme: str = checked("firmware_pid", one_of_late(lambda: _known_schemes()))
+    """firmware_pid (the tuned PID loaded onto the servos, as in the paper) | digital_pid (PC-side PID at
+    ``period_s``, voltage mode) | computed_torque (model-based, torque mode) | a user-registered scheme."""
     gains: GainSettings = field(default_factory=GainSettings)
-    plugin: str = ""
+    plugin: str = checked("", text(4096))
     """A Python file (relative to the scenario) or module imported before the run; it adds user schemes with
     ``systems.controllers.register_controller(name, factory)``, then ``scheme: name`` selects one."""
-    settings: dict[str, float] = field(default_factory=dict)
+    settings: dict[str, float] = checked(each(finite()), default_factory=dict)
     """Keyword arguments of a user scheme's factory (built-in schemes take theirs from the fields here)."""
-    period_s: float = 0.001
-    """s; period of a PC-side digital controller (digital_pid, computed_torque)."""
-    plan_source: str = "offline"
+    period_s: float = checked(0.0, in_range(0.0, 1.0, unit="s"))
+    """s; period of a PC-side controller (digital_pid, computed_torque); 0 (the default) means the bus period
+    ``instrumentation.bus.period_s``, the rate at which its commands travel (a faster controller's extra
+    commands would be dropped by the bus hold). A faster period needs ``period_reason``."""
+    period_reason: str = checked("", text(500))
+    """Why ``period_s`` is faster than the bus period (required then, e.g. "study of a 1 kHz on-board loop")."""
+    plan_source: str = checked("offline", one_of(*PLAN_SOURCES))
     """offline (the planned joint trajectory replayed by a TrajectorySource) | gjm_online (the GjmPlanner
     LeafSystem integrating the GJM in the loop)."""
-    planner_period_s: float = 0.01
+    planner_period_s: float = checked(0.01, in_range(0.0, 1.0, lo_open=True, unit="s"))
     """s; period of the online GJM planner."""
-    computed_torque_kp: float = 100.0
+    computed_torque_kp: float = checked(100.0, in_range(0.0, 1e6, lo_open=True, unit="1/s^2"))
     """1/s^2; computed-torque outer-loop stiffness (omega = 10 rad/s). With the 100 Hz bus and one sample of
     delay each way, 400 (omega = 20 rad/s) oscillates: 69 mm rms EE error on the case study against 1 mm."""
-    computed_torque_kd: float = 20.0
+    computed_torque_kd: float = checked(20.0, in_range(0.0, 1e4, unit="1/s"))
     """1/s; computed-torque outer-loop damping (critical for kp = 100)."""
 
 
@@ -70,13 +90,49 @@ class InstrumentationSettings:
 
 
 @dataclass
+class DisturbanceSettings:
+    """Disturbances injected into the plant through its applied generalized-force input (robustness studies).
+
+    Off by default (nothing is added to the loop). Base pulses: a force of ``base_force_n`` in a direction drawn
+    from ``seed`` acting at the base's planar-joint origin and a torque of ``base_torque_nm`` (sign from
+    ``seed``) about the vertical, for ``pulse_duration_s`` from ``pulse_start_s``, repeated every
+    ``pulse_interval_s`` (0: once). Joint torque noise: Gaussian, ``joint_torque_noise_nm`` standard deviation,
+    held for ``noise_period_s``. Everything but ``enabled`` and ``noise_period_s`` lives in the Drake context,
+    so a campaign changes it per trial without rebuilding the diagram."""
+
+    enabled: bool = False
+    base_force_n: float = checked(0.0, non_negative())
+    base_torque_nm: float = checked(0.0, non_negative())
+    pulse_start_s: float = checked(1.0, non_negative())
+    pulse_duration_s: float = checked(0.2, non_negative())
+    pulse_interval_s: float = checked(0.0, non_negative())
+    joint_torque_noise_nm: float = checked(0.0, non_negative())
+    noise_period_s: float = checked(0.01, positive())
+    seed: int = checked(0, integer(0))
+    """Seed of the pulse direction and of the torque noise."""
+
+
+@dataclass
+class ModelErrorSettings:
+    """The simulated (true) arm differs from the nominal one that plans, tunes and controls it.
+
+    ``mass_scale`` scales every moving body's mass (and its rotational inertia with it), ``inertia_scale`` every
+    moving body's rotational inertia about its CoM: both are plant parameters in the Drake context.
+    ``length_scale`` scales every link length of the simulated arm (the model is rebuilt)."""
+
+    mass_scale: float = checked(1.0, positive())
+    inertia_scale: float = checked(1.0, positive())
+    length_scale: float = checked(1.0, in_range(0.5, 2.0))
+
+
+@dataclass
 class OutputSettings:
     """What a run writes besides summary.json, log.csv, log.mat, scenario.yaml and the model file."""
 
     plots: bool = True
     replay: bool = True
     diagram_svg: bool = True
-    log_period_s: float = 0.01
+    log_period_s: float = checked(0.01, in_range(0.0, 10.0, lo_open=True, unit="s"))
     """s between log rows."""
 
 
@@ -84,10 +140,10 @@ class OutputSettings:
 class Scenario:
     """One simulation run of the free-base arm."""
 
-    name: str = "case_study"
-    config: str = "case_study"
+    name: str = checked("case_study", text(200, allow_empty=False))
+    config: str = checked("case_study", one_of_late(lambda: configuration_names()))
     """Named configuration (spatial6, planar3, case_study)."""
-    params_file: str = ""
+    params_file: str = checked("", file_or_empty())
     """Optional YAML parameter file overriding the configuration's parameters (relative to the scenario)."""
     trajectory: TrajectorySpec = field(default_factory=lambda: case_study_trajectory())
     tuning: TuningSpec = field(default_factory=lambda: TuningSpec(inertia_model="free_base"))
@@ -95,19 +151,35 @@ class Scenario:
     floating base (the Schur complement of the mass matrix), which is what the joint servos feel here."""
     controller: ControllerSettings = field(default_factory=ControllerSettings)
     instrumentation: InstrumentationSettings = field(default_factory=InstrumentationSettings)
-    plant_time_step_s: float = 0.001
+    plant_time_step_s: float = checked(0.001, in_range(0.0, 0.01, lo_open=True, unit="s"))
     """s; discrete MultibodyPlant step."""
-    settle_s: float = 2.0
+    settle_s: float = checked(2.0, in_range(0.0, 1e6, unit="s"))
     """s simulated after the trajectory ends."""
-    duration_s: float = 0.0
+    duration_s: float = checked(0.0, in_range(0.0, 1e6, unit="s"))
     """s; 0 means trajectory duration plus settle_s. Shorter values cut the run (smoke tests)."""
-    seed: int = 0
+    seed: int = checked(0, integer(0, 2**32 - 1))
     """Seed of every random source (sensor noise, bias walk)."""
     outputs: OutputSettings = field(default_factory=OutputSettings)
+    disturbances: DisturbanceSettings = field(default_factory=DisturbanceSettings)
+    model_errors: ModelErrorSettings = field(default_factory=ModelErrorSettings)
+    hardware: HardwareSettings = field(default_factory=HardwareSettings)
+    """Bus timeout, retries and safety-guard margins of a run on hardware (``idse hardware run``)."""
 
     @property
     def end_time(self) -> float:
-        return self.duration_s if self.duration_s > 0 else self.trajectory.duration_s + self.settle_s
+        return self.duration_s if self.duration_s > 0 else self.trajectory.planned_duration_s() + self.settle_s
+
+    def check_fields(self):
+        c, bus = self.controller, self.instrumentation.bus.period_s
+        if 0 < c.period_s < bus * (1 - 1e-9) and not c.period_reason.strip():
+            yield ("controller.period_s", f"{show(c.period_s)} s is faster than the bus period "
+                   f"instrumentation.bus.period_s = {show(bus)} s that carries the commands; leave it 0 (the bus "
+                   "period) or give controller.period_reason")
+
+
+def controller_period(s: Scenario) -> float:
+    """s; the period of a PC-side controller: ``controller.period_s``, or the bus period when that is 0."""
+    return s.controller.period_s if s.controller.period_s > 0 else s.instrumentation.bus.period_s
 
 
 def case_study_trajectory() -> TrajectorySpec:
@@ -118,45 +190,9 @@ def case_study_trajectory() -> TrajectorySpec:
 
 
 def validate_scenario(s: Scenario) -> None:
-    """Raise IdseError naming the first field out of range (types are checked when loading)."""
-    if s.controller.scheme not in _known_schemes():
-        raise IdseError(f"controller.scheme: unknown scheme '{s.controller.scheme}' (known: "
-                        f"{', '.join(_known_schemes())})")
-    if s.controller.plan_source not in PLAN_SOURCES:
-        raise IdseError(f"controller.plan_source: must be one of {', '.join(PLAN_SOURCES)}, got "
-                        f"'{s.controller.plan_source}'")
-    for name in ("period_s", "planner_period_s"):
-        if not getattr(s.controller, name) > 0:
-            raise IdseError(f"controller.{name}: must be positive, got {getattr(s.controller, name)}")
-    for name in ("kp", "ki", "kd"):
-        values = getattr(s.controller.gains, name)
-        if any(not (math.isfinite(v) and v >= 0) for v in values):
-            raise IdseError(f"controller.gains.{name}: gains must be zero or positive, got {values}")
-    if not 0 < s.plant_time_step_s <= 0.01:
-        raise IdseError(f"plant_time_step_s: must lie in (0, 0.01] s, got {s.plant_time_step_s}")
-    if s.settle_s < 0:
-        raise IdseError(f"settle_s: must be zero or positive, got {s.settle_s}")
-    if s.duration_s < 0:
-        raise IdseError(f"duration_s: must be zero or positive, got {s.duration_s}")
-    if not s.outputs.log_period_s > 0:
-        raise IdseError(f"outputs.log_period_s: must be positive, got {s.outputs.log_period_s}")
-    bus = s.instrumentation.bus
-    if not bus.period_s > 0:
-        raise IdseError(f"instrumentation.bus.period_s: must be positive, got {bus.period_s}")
-    for name in ("command_delay_samples", "measurement_delay_samples"):
-        if getattr(bus, name) < 0:
-            raise IdseError(f"instrumentation.bus.{name}: must be zero or positive, got {getattr(bus, name)}")
-    cam = s.instrumentation.camera
-    for name in ("rate_hz", "height", "horizontal_fov_deg"):
-        if not getattr(cam, name) > 0:
-            raise IdseError(f"instrumentation.camera.{name}: must be positive, got {getattr(cam, name)}")
-    if cam.latency_s < 0:
-        raise IdseError(f"instrumentation.camera.latency_s: must be zero or positive, got {cam.latency_s}")
-    if not s.instrumentation.imu.rate_hz > 0:
-        raise IdseError(f"instrumentation.imu.rate_hz: must be positive, got {s.instrumentation.imu.rate_hz}")
-    if s.instrumentation.imu.delay_samples < 0:
-        raise IdseError(f"instrumentation.imu.delay_samples: must be zero or positive, got "
-                        f"{s.instrumentation.imu.delay_samples}")
+    """Raise IdseError naming the first bad field: every field's declared constraint (``checked(...)`` next to
+    the field, here and in the parameter, plan and tuning dataclasses) and every ``check_fields`` rule."""
+    validate(s)
 
 
 def load_plugin(plugin: str) -> None:
@@ -168,7 +204,7 @@ def load_plugin(plugin: str) -> None:
         if plugin.endswith(".py"):
             path = Path(plugin)
             if not path.is_file():
-                raise IdseError(f"controller.plugin: no such file '{plugin}'")
+                raise IdseError(f"controller.plugin: no such file {show(plugin)}")
             spec = importlib.util.spec_from_file_location(f"idse_plugin_{path.stem}", path)
             module = importlib.util.module_from_spec(spec)
             spec.loader.exec_module(module)
@@ -176,8 +212,22 @@ def load_plugin(plugin: str) -> None:
             importlib.import_module(plugin)
     except IdseError:
         raise
-    except Exception as e:  # a user's code: report it in one line, whatever it raised
-        raise IdseError(f"controller.plugin: importing '{plugin}' failed: {type(e).__name__}: {e}") from None
+    except KeyboardInterrupt:
+        raise
+    except BaseException as e:  # a user's code: one line, whatever it raised (SystemExit included)
+        raise IdseError(f"controller.plugin: importing {show(plugin)} failed: {plugin_failure(e, plugin)}") from None
+
+
+def plugin_failure(e: BaseException, plugin: str) -> str:
+    """One line for an exception raised by user code: its type, its message, and the plugin file's line."""
+    import traceback
+
+    text = " ".join(str(e).split())[:200]
+    frames = [f for f in traceback.extract_tb(e.__traceback__) if f.filename == plugin]
+    where = f" (at {Path(plugin).name} line {frames[-1].lineno})" if frames else ""
+    if isinstance(e, SystemExit):
+        return f"it called sys.exit({show(e.code)}){where}"
+    return f"{type(e).__name__}: {text}{where}" if text else f"{type(e).__name__}{where}"
 
 
 def _known_schemes() -> list[str]:
@@ -203,13 +253,16 @@ def apply_overrides(text: str, overrides: list[str], source: str) -> str:
     """YAML text with each ``key.path=value`` override applied (the value parsed as YAML)."""
     data = parse_yaml_text(text, source) or {}
     if not isinstance(data, dict):
-        raise IdseError(f"{source}: a scenario must be a mapping")
+        raise IdseError(f"{source}: expected a mapping of field names to values at the top, got "
+                        f"{type(data).__name__} {show(data)}")
     for item in overrides:
         if "=" not in item:
             raise IdseError(f"--set: expected key=value, got '{item}'")
         key, raw = item.split("=", 1)
         if not key.strip():
             raise IdseError(f"--set: empty key in '{item}'")
+        if not raw.strip():
+            raise IdseError(f"--set {key.strip()}: no value after '=' (VALUE is YAML; '' is an empty string)")
         _set_path(data, key.strip(), parse_yaml_text(raw, f"--set {key}"))
     return yaml.safe_dump(data)
 
@@ -230,15 +283,23 @@ def load_scenario(path: str | Path | None = None, overrides: list[str] | None = 
         text, source, base_dir = "{}", "scenario", Path.cwd()
     else:
         p = Path(path)
-        try:
-            text = p.read_text()
-        except OSError as e:
-            raise IdseError(f"{p}: cannot read scenario ({e.strerror})") from None
+        text = read_text(p, "scenario")
         source, base_dir = str(p), p.parent
     text = apply_overrides(text, overrides or [], source)
+    if len(text) > 10_000_000:
+        raise IdseError(f"{source}: larger than 10 MB; a scenario is a few kB")
     scenario = loads_typed(text, Scenario, defaults=Scenario(), source=source)
     if scenario.params_file and not Path(scenario.params_file).is_absolute():
         scenario.params_file = str((base_dir / scenario.params_file).resolve())
+    camera = scenario.instrumentation.camera
+    if camera.calibration_file and not Path(camera.calibration_file).is_absolute():
+        camera.calibration_file = str((base_dir / camera.calibration_file).resolve())
+    hw = scenario.hardware  # the camera of a run on hardware: a recording's path or a calibration, beside the file
+    live = hw.camera == "kinect" or hw.camera.startswith("camera:")
+    if hw.camera and not live and not Path(hw.camera).is_absolute():
+        hw.camera = str((base_dir / hw.camera).resolve())
+    if hw.camera_calibration and not Path(hw.camera_calibration).is_absolute():
+        hw.camera_calibration = str((base_dir / hw.camera_calibration).resolve())
     if scenario.controller.plugin:
         plugin = scenario.controller.plugin
         if plugin.endswith(".py") and not Path(plugin).is_absolute():
@@ -254,6 +315,7 @@ def scenario_yaml(scenario: Scenario) -> str:
 
 
 __all__ = [
-    "ControllerSettings", "GainSettings", "InstrumentationSettings", "OutputSettings", "PathSpec", "Scenario",
+    "ControllerSettings", "DisturbanceSettings", "GainSettings", "ModelErrorSettings",
+    "InstrumentationSettings", "OutputSettings", "PathSpec", "Scenario",
     "TrajectorySpec", "TuningSpec", "case_study_trajectory", "load_scenario", "scenario_yaml", "validate_scenario",
 ]

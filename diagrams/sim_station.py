@@ -6,7 +6,8 @@ diagram cannot tell the two apart. Ground truth for logs is recorded by loggers 
 Command path: ``arm.command`` -> bus hold/delay -> servo firmware PID (position mode) or torque-mode current
 loop (current mode) or the motor terminals (voltage mode) -> DC motors -> plant actuation.
 Measurement path: plant state -> 12-bit encoder and present-speed/current registers -> bus hold/delay ->
-``arm.*``; base mark -> camera rate/latency/pixel model -> ``base.mark_position``; IMUs -> ``imu_*``.
+``arm.*``; base marks -> camera rate/latency/pixel model (or, with ``camera.mode: rendered``, a VTK-rendered
+overhead camera and the OpenCV blob pipeline) -> ``base.mark_position``, ``base.yaw_measured``; IMUs -> ``imu_*``.
 """
 
 from dataclasses import dataclass
@@ -42,9 +43,13 @@ class SimStation:
     """[plant state q; v, motor voltage (n), motor current (n)] at the log period (one logger: each one in a
     1 ms loop costs per step)."""
     visualizer: object | None = None
+    """The live view's MeshcatVisualizer (only when a Meshcat was given; the replay is recorded after the run)."""
     meshcat: Meshcat | None = None
     ports: PortSet | None = None
     """The station's named ports (leaf ports when built flat)."""
+    camera_log: VectorLogSink | None = None
+    """[mark x, mark y, yaw, marks found] as the camera publishes them, one row per frame (found: 2 both marks,
+    1 the first only, 0 none; always 2 for the measurement model)."""
 
     @property
     def plant(self):
@@ -107,7 +112,11 @@ def add_sim_station(builder: DiagramBuilder, ports: PortSet, scenario: Scenario,
     current_port = actuator.output("current")
 
     # Measurement path.
-    add_measurements(builder, ports, scenario, params, handles, current_port)
+    camera_log = add_measurements(builder, ports, scenario, params, handles, current_port, scene_graph)
+    if scenario.disturbances.enabled:
+        from diagrams.disturbances import add_disturbances
+
+        add_disturbances(builder, handles, scenario.disturbances)
 
     nx = plant.num_positions() + plant.num_velocities()
     truth = builder.AddNamedSystem("truth", Multiplexer([nx, n, n]))
@@ -125,14 +134,15 @@ def add_sim_station(builder: DiagramBuilder, ports: PortSet, scenario: Scenario,
     if set(ports.outputs) != set(STATION_OUTPUTS) or set(ports.inputs) != set(STATION_INPUTS):
         raise AssertionError(f"sim station ports {sorted(ports.inputs)} -> {sorted(ports.outputs)} differ from "
                              "diagrams.ports")
-    return SimStation(None, handles, params, command_mode, truth_log, visualizer, meshcat, ports)
+    return SimStation(None, handles, params, command_mode, truth_log, visualizer, meshcat, ports, camera_log)
 
 
 def add_measurements(builder: DiagramBuilder, ports: PortSet, scenario: Scenario, params: ArmParameters,
-                     handles: ArmHandles, current_port) -> None:
-    """Encoders, present speed and current through the bus; camera and IMUs; all exported by their port names."""
+                     handles: ArmHandles, current_port, scene_graph=None) -> VectorLogSink:
+    """Encoders, present speed and current through the bus; camera and IMUs; all exported by their port names.
+
+    Returns the camera's logger (``SimStation.camera_log``)."""
     from systems import sensors
-    from systems.camera import add_camera_measurement
     from systems.imu import add_imu
 
     inst = scenario.instrumentation
@@ -158,9 +168,7 @@ def add_measurements(builder: DiagramBuilder, ports: PortSet, scenario: Scenario
         ports.export_output(split_q.get_output_port(), "arm.position_measured")
         ports.export_output(split_v.get_output_port(), "arm.velocity_estimated")
         ports.export_output(current_port, "arm.current_measured")
-    camera = add_camera_measurement(builder, handles, params, inst.camera, ideal=not inst.enabled,
-                                            noise=inst.sensor_noise, seed=scenario.seed)
-    ports.export_output(camera, "base.mark_position")
+    camera_log = add_camera_part(builder, ports, scenario, params, handles, scene_graph)
     if not inst.enabled:
         imus = {}
         for m, spec in mounts.items():
@@ -169,3 +177,36 @@ def add_measurements(builder: DiagramBuilder, ports: PortSet, scenario: Scenario
     for mount, imu in imus.items():
         ports.export_output(imu["gyro"], f"{mount}.gyro")
         ports.export_output(imu["accel"], f"{mount}.accel")
+    return camera_log
+
+
+def add_camera_part(builder: DiagramBuilder, ports: PortSet, scenario: Scenario, params: ArmParameters,
+                    handles: ArmHandles, scene_graph=None) -> VectorLogSink:
+    """``base.mark_position`` and ``base.yaw_measured``: from the measurement model, or (``camera.mode:
+    rendered``) from the blob pipeline on frames the VTK-rendered overhead camera takes of ``scene_graph``."""
+    inst = scenario.instrumentation
+    cam = inst.camera
+    if cam.mode == "rendered":
+        from diagrams.rendered_camera import add_rendered_camera
+
+        if scene_graph is None:
+            raise IdseError("instrumentation.camera.mode: rendered needs the station's scene graph")
+        camera = add_rendered_camera(builder, scene_graph, params, cam)
+        found = camera["marks_found"]
+    else:
+        from pydrake.systems.primitives import ConstantVectorSource
+
+        from systems.camera import add_camera_measurements
+
+        camera = add_camera_measurements(builder, handles, params, cam, ideal=not inst.enabled,
+                                         noise=inst.sensor_noise, seed=scenario.seed)
+        found = builder.AddNamedSystem("camera_marks_found", ConstantVectorSource([2.0])).get_output_port()
+    ports.export_output(camera["mark_position"], "base.mark_position")
+    ports.export_output(camera["yaw_measured"], "base.yaw_measured")
+    record = builder.AddNamedSystem("camera_record", Multiplexer([2, 1, 1]))
+    builder.Connect(camera["mark_position"], record.get_input_port(0))
+    builder.Connect(camera["yaw_measured"], record.get_input_port(1))
+    builder.Connect(found, record.get_input_port(2))
+    camera_log = LogVectorOutput(record.get_output_port(), builder, 1.0 / cam.rate_hz)
+    camera_log.set_name("camera_log")
+    return camera_log

@@ -10,24 +10,43 @@ import dataclasses
 import math
 from dataclasses import dataclass, field
 
+from models.constraints import (
+    checked,
+    each,
+    file_or_empty,
+    in_range,
+    integer,
+    length,
+    one_of,
+    one_of_late,
+    vector,
+)
+from models.limits import MAX_DELAY_SAMPLES
 from models.units import rpm_to_rad_s
 
 JOINT_NAMES: tuple[str, ...] = ("joint1", "joint2", "joint3", "joint4", "joint5", "joint6")
 LINK_NAMES: tuple[str, ...] = ("link1", "link2", "link3", "link4", "link5", "link6")
+LOCKED_SERVO_BEHAVIOURS: tuple[str, ...] = ("hold", "unpowered")
+"""What a locked joint's servo does on the real arm (``JointParameters.when_locked``)."""
+TWO_TURNS = 4.0 * math.pi
+"""rad; bound on joint angles and limits in files (the MX encoder spans one turn; two either way is generous)."""
+MIN_LENGTH_M, MIN_MASS_KG, MIN_INERTIA_KG_M2 = 1e-3, 1e-3, 1e-6
+"""Smallest body length, mass and inertia a file may give: a millimetre, a gram, far below any part of the arm;
+smaller values are typos, and denormal sizes make SDFormat refuse the model."""
 
 
 @dataclass
 class LinkParameters:
     """One arm link: the girder plus the servo housing that drives it (the joint at its proximal end)."""
 
-    length: float = 0.1
+    length: float = checked(0.1, in_range(MIN_LENGTH_M, 2.0, unit="m"))
     """m; Table 1."""
-    mass: float = 0.3
+    mass: float = checked(0.3, in_range(MIN_MASS_KG, 50.0, unit="kg"))
     """kg; Table 1."""
-    com_fraction: float = 0.5
+    com_fraction: float = checked(0.5, in_range(0.0, 1.0))
     """CoM position along the link as a fraction of its length. ASSUMED 0.5: the servo housing at the
     proximal joint and the next servo's adapter at the distal end make the girder roughly symmetric."""
-    width: float = 0.045
+    width: float = checked(0.045, in_range(MIN_LENGTH_M, 0.5, unit="m"))
     """m; square cross-section used for inertia and visuals. ASSUMED: MX-64T housing is 40.2 x 41 mm
     (ROBOTIS e-manual), aluminium casing adds a few mm."""
 
@@ -36,31 +55,35 @@ class LinkParameters:
 class JointParameters:
     """One revolute joint: its limits, the servo that drives it and its passive friction."""
 
-    lower_limit: float = -math.radians(150.0)
+    lower_limit: float = checked(-math.radians(150.0), in_range(-TWO_TURNS, TWO_TURNS, unit="rad"))
     """rad. ASSUMED from cable routing and self-collision; the MX encoder itself spans 360 deg."""
-    upper_limit: float = math.radians(150.0)
+    upper_limit: float = checked(math.radians(150.0), in_range(-TWO_TURNS, TWO_TURNS, unit="rad"))
     """rad; see lower_limit."""
-    servo: str = "MX-64T"
+    servo: str = checked("MX-64T", one_of_late(lambda: servo_catalog()))
     """Key into ``ServoCatalog``; ASSUMED per joint (the paper only says MX-T series)."""
-    viscous_friction: float = 0.0
+    viscous_friction: float = checked(0.0, in_range(0.0, 100.0, unit="N m s/rad"))
     """N m s/rad at the joint, on top of the motor's back-EMF damping. ASSUMED 0 (not measured)."""
-    servo_id: int = 0
+    servo_id: int = checked(0, integer(0, 253))
     """Dynamixel bus ID of the joint's servo, 1..253; 0 means the default, joint i on ID i (``servo_ids``)."""
-    when_locked: str = "hold"
+    when_locked: str = checked("hold", one_of(*LOCKED_SERVO_BEHAVIOURS))
     """What the joint's servo does on the real arm while the joint is locked: ``hold`` (torque on, position mode,
     holding the locked angle) or ``unpowered`` (mechanically pinned, torque left off). ASSUMED ``hold``: the
     paper locks joints in software for the case study (section 5)."""
+
+    def check_fields(self):
+        if not self.lower_limit < self.upper_limit:
+            yield "lower_limit", f"must be below upper_limit ({self.upper_limit!r}), got {self.lower_limit!r}"
 
 
 @dataclass
 class Ballast:
     """An added mass clamped on a girder, as the paper's section 2.2 describes."""
 
-    link: str = "link6"
+    link: str = checked("link6", one_of(*LINK_NAMES))
     """Which link carries it."""
-    mass: float = 0.0
+    mass: float = checked(0.0, in_range(MIN_MASS_KG, 50.0, unit="kg"))
     """kg."""
-    position: float = 1.0
+    position: float = checked(1.0, in_range(0.0, 1.0))
     """Position along the link as a fraction of its length (0 proximal joint, 1 distal end)."""
 
 
@@ -68,8 +91,8 @@ class Ballast:
 class LockedJoint:
     """A joint that is mechanically locked (welded in the model) at a fixed angle."""
 
-    name: str = "joint2"
-    angle: float = 0.0
+    name: str = checked("joint2", one_of(*JOINT_NAMES))
+    angle: float = checked(0.0, in_range(-TWO_TURNS, TWO_TURNS, unit="rad"))
     """rad."""
 
 
@@ -77,34 +100,44 @@ class LockedJoint:
 class BaseParameters:
     """The circular stainless-steel chassis with the central air tank, battery and electronics."""
 
-    mass: float = 8.4
+    mass: float = checked(8.4, in_range(MIN_MASS_KG, 500.0, unit="kg"))
     """kg; Table 1 (m_0)."""
-    radius: float = 0.20
+    radius: float = checked(0.20, in_range(MIN_LENGTH_M, 2.0, unit="m"))
     """m. ASSUMED: Fig. 4 shows a chassis of about 40 cm across carrying three air bearings."""
-    height: float = 0.30
+    height: float = checked(0.30, in_range(MIN_LENGTH_M, 3.0, unit="m"))
     """m, table surface to the top of the air tank where joint 1 sits. ASSUMED from Fig. 1 proportions."""
-    com_height: float = 0.10
+    com_height: float = checked(0.10, in_range(MIN_LENGTH_M, 3.0, unit="m"))
     """m above the table. ASSUMED: steel chassis and battery are low, the tank is above them."""
-    inertia_zz: float = 0.168
+    inertia_zz: float = checked(0.168, in_range(MIN_INERTIA_KG_M2, 1000.0, unit="kg m^2"))
     """kg m^2 about the vertical axis through the base CoM. ASSUMED uniform disc 1/2 m r^2 (8.4 kg, 0.20 m):
     a heavier rim from the chassis ring and a lighter central tank roughly cancel."""
-    inertia_xx: float = 0.147
+    inertia_xx: float = checked(0.147, in_range(MIN_INERTIA_KG_M2, 1000.0, unit="kg m^2"))
     """kg m^2 about a horizontal axis through the CoM. ASSUMED solid cylinder m (3 r^2 + h^2) / 12 with
     h = 0.30 m; it only matters for reaction torques the air bearings carry."""
-    mark_radius: float = 0.04
+    mark_radius: float = checked(0.04, in_range(MIN_LENGTH_M, 1.0, unit="m"))
     """m, the dark-green visual mark on top of the base (paper section 2.4). ASSUMED size."""
-    air_supply_s: float = 120.0
+    mark2_radius: float = checked(0.03, in_range(MIN_LENGTH_M, 1.0, unit="m"))
+    """m, a second, smaller dark-green mark on top of the base, so the camera measures the base yaw from the two.
+    ASSUMED: the paper tracks one mark; 3 cm (about 130 pixels at 2.5 m) tells it apart from the 4 cm mark."""
+    mark2_position: list[float] = checked(vector(2), default_factory=lambda: [0.0, -0.12])
+    """m, (x, y) of the second mark's centre in the base frame. ASSUMED: 12 cm off centre, clear of the air tank,
+    a quarter turn from the first mark (at -0.6 radius on -x), 17 cm apart: 1 pixel of error is 1.6 deg of yaw."""
+    air_supply_s: float = checked(120.0, in_range(0.0, 3600.0, lo_open=True, unit="s"))
     """s of air-bearing operation on one tank; paper section 2.2 ("up to 2 minutes")."""
+
+    def check_fields(self):
+        if not self.com_height < self.height:
+            yield "com_height", f"must be below base.height ({self.height!r}), got {self.com_height!r}"
 
 
 @dataclass
 class TableParameters:
     """The 2 x 2 m glass air-bearing table (paper section 2.1)."""
 
-    size_x: float = 2.0
-    size_y: float = 2.0
+    size_x: float = checked(2.0, in_range(MIN_LENGTH_M, 100.0, unit="m"))
+    size_y: float = checked(2.0, in_range(MIN_LENGTH_M, 100.0, unit="m"))
     """m; paper section 2.1."""
-    thickness: float = 0.02
+    thickness: float = checked(0.02, in_range(MIN_LENGTH_M, 1.0, unit="m"))
     """m; visual only. ASSUMED."""
 
 
@@ -114,8 +147,8 @@ class ArmParameters:
 
     base: BaseParameters = field(default_factory=BaseParameters)
     table: TableParameters = field(default_factory=TableParameters)
-    links: list[LinkParameters] = field(
-        default_factory=lambda: [
+    links: list[LinkParameters] = checked(
+        length(6), default_factory=lambda: [
             LinkParameters(length=0.058, mass=0.374),
             LinkParameters(length=0.307, mass=0.504),
             LinkParameters(length=0.152, mass=0.412),
@@ -126,8 +159,8 @@ class ArmParameters:
     )
     """Table 1, links 1..6. Link 1 is the vertical turn-table riser from joint 1 to joint 2: the paper's
     81.5 cm reach (70.1 + 11.4 cm) equals l2 + ... + l6, so link 1 adds no horizontal reach."""
-    joints: list[JointParameters] = field(
-        default_factory=lambda: [
+    joints: list[JointParameters] = checked(
+        length(6), default_factory=lambda: [
             JointParameters(math.radians(-170), math.radians(170), "MX-106T"),
             JointParameters(math.radians(-90), math.radians(90), "MX-106T"),
             JointParameters(math.radians(-150), math.radians(150), "MX-64T"),
@@ -138,10 +171,31 @@ class ArmParameters:
     )
     """Joint 1 turns the whole arm and joint 2 lifts it against gravity: ASSUMED MX-106T for both, MX-64T
     elsewhere (all three offer torque mode, which the model-based scheme needs)."""
-    ballast: list[Ballast] = field(default_factory=list)
-    locked: list[LockedJoint] = field(default_factory=list)
-    gravity: float = 9.80665
+    ballast: list[Ballast] = checked(length(0, 20), default_factory=list)
+    locked: list[LockedJoint] = checked(length(0, 6), default_factory=list)
+    gravity: float = checked(9.80665, in_range(0.0, 100.0, lo_open=True, unit="m/s^2"))
     """m/s^2 along world -z. ASSUMED standard gravity (CGPM 1901); Toronto's local value is 0.03 % lower."""
+
+    def check_fields(self):
+        """Cross-field rules: distinct servo IDs, each joint locked once within its limits, one joint active."""
+        if len(self.joints) == len(JOINT_NAMES):
+            ids = servo_ids(self)
+            values = list(ids.values())
+            dup = sorted({i for i in values if values.count(i) > 1})
+            if dup:
+                yield "joints", f"servo_id {dup[0]} is given to more than one joint ({ids})"
+        seen: set[str] = set()
+        for i, lock in enumerate(self.locked):
+            if lock.name in seen:
+                yield f"locked[{i}].name", f"joint '{lock.name}' is locked twice"
+            seen.add(lock.name)
+            if lock.name in JOINT_NAMES and len(self.joints) == len(JOINT_NAMES):
+                joint = self.joints[JOINT_NAMES.index(lock.name)]
+                if not joint.lower_limit <= lock.angle <= joint.upper_limit:
+                    yield (f"locked[{i}].angle", f"{lock.angle!r} rad is outside the limits of {lock.name} "
+                           f"[{joint.lower_limit:.4f}, {joint.upper_limit:.4f}]")
+        if len(seen) == len(JOINT_NAMES):
+            yield "locked", "all six joints are locked; at least one must stay active"
 
 
 @dataclass
@@ -217,22 +271,19 @@ class ServoParameters:
 class ServoRegisters:
     """MX-T firmware settings the PC writes over the bus (Protocol 1.0 control table), raw register values."""
 
-    p_gain: int = 32
+    p_gain: int = checked(32, integer(0, 254))
     """Address 28, 0..254; initial value 32 (ROBOTIS e-manual, MX-64T control table). Kp = P/8."""
-    i_gain: int = 0
+    i_gain: int = checked(0, integer(0, 254))
     """Address 27, 0..254; initial value 0 (ROBOTIS e-manual). Ki = I * 1000/2048."""
-    d_gain: int = 0
+    d_gain: int = checked(0, integer(0, 254))
     """Address 26, 0..254; initial value 0 (ROBOTIS e-manual). Kd = D * 4/1000."""
-    torque_limit: int = 1023
+    torque_limit: int = checked(1023, integer(0, 1023))
     """Address 34, 0..1023 (1023 = 100 % of maximum torque); initial value = max torque (address 14) = 1023
     (ROBOTIS e-manual). In position mode it caps the PWM output; in torque mode it caps the goal torque register."""
-    firmware_period_s: float = 0.001
+    firmware_period_s: float = checked(0.001, in_range(0.0, 0.1, lo_open=True, unit="s"))
     """s between firmware PID updates. ASSUMED 1 kHz: ROBOTIS does not publish the MX control-loop rate; 1 kHz is
     the order of a Cortex-M3 servo loop and equals the plant step."""
 
-
-LOCKED_SERVO_BEHAVIOURS: tuple[str, ...] = ("hold", "unpowered")
-"""What a locked joint's servo does on the real arm (``JointParameters.when_locked``)."""
 
 
 def servo_ids(params: "ArmParameters") -> dict[str, int]:
@@ -262,27 +313,27 @@ def servo_catalog() -> dict[str, ServoParameters]:
 
 @dataclass
 class ImuParameters:
-    """ArduIMU V3 (InvenSense MPU-6000) running raw-output firmware; see DESIGN.md section 5."""
+    """ArduIMU V3 (InvenSense MPU-6000) running raw-output firmware; see docs/imu.md."""
 
-    gyro_sensitivity_lsb_per_dps: float = 131.0
+    gyro_sensitivity_lsb_per_dps: float = checked(131.0, in_range(0.0, 1e6, lo_open=True, unit="LSB/(deg/s)"))
     """LSB per deg/s at +-250 deg/s full scale; paper section 2.3, MPU-6000 datasheet table 6.1."""
-    accel_sensitivity_lsb_per_g: float = 16384.0
+    accel_sensitivity_lsb_per_g: float = checked(16384.0, in_range(0.0, 1e7, lo_open=True, unit="LSB/g"))
     """LSB per g at +-2 g full scale; MPU-6000 datasheet table 6.2."""
-    gyro_noise_density_dps: float = 0.005
+    gyro_noise_density_dps: float = checked(0.005, in_range(0.0, 100.0, unit="deg/s/sqrt(Hz)"))
     """deg/s/sqrt(Hz); MPU-6000 datasheet table 6.1 (rate noise spectral density)."""
-    accel_noise_density_g: float = 400e-6
+    accel_noise_density_g: float = checked(400e-6, in_range(0.0, 10.0, unit="g/sqrt(Hz)"))
     """g/sqrt(Hz); MPU-6000 datasheet table 6.2."""
-    gyro_bias_dps: float = 0.0
+    gyro_bias_dps: float = checked(0.0, in_range(-1000.0, 1000.0, unit="deg/s"))
     """Initial zero-rate offset. ASSUMED removed by a stationary calibration at start (datasheet: +-20 deg/s raw)."""
-    gyro_bias_walk_dps: float = 0.001
+    gyro_bias_walk_dps: float = checked(0.001, in_range(0.0, 100.0, unit="deg/s/sqrt(s)"))
     """deg/s/sqrt(s) bias random walk. ASSUMED (not in the datasheet); typical of MEMS gyros of this class."""
-    accel_bias_g: float = 0.0
+    accel_bias_g: float = checked(0.0, in_range(-16.0, 16.0, unit="g"))
     """Initial accelerometer offset in g. ASSUMED removed by calibration at start (datasheet: +-50 mg raw)."""
-    accel_bias_walk_g: float = 0.0
+    accel_bias_walk_g: float = checked(0.0, in_range(0.0, 10.0, unit="g/sqrt(s)"))
     """g/sqrt(s) accelerometer bias random walk. ASSUMED 0 (not in the datasheet; small over a 2-minute run)."""
-    rate_hz: float = 100.0
+    rate_hz: float = checked(100.0, in_range(0.0, 10000.0, lo_open=True, unit="Hz"))
     """Output rate over XBee. ASSUMED: 100 Hz fits 57.6 kbaud transparent mode with the project's framing."""
-    delay_samples: int = 1
+    delay_samples: int = checked(1, integer(0, MAX_DELAY_SAMPLES))
     """IMU periods between a sample and its arrival at the PC over XBee. ASSUMED one period (radio latency and
     the Arduino's buffering, a few ms, rounded up to the next sample)."""
 
@@ -291,20 +342,42 @@ class ImuParameters:
 class CameraParameters:
     """The overhead Kinect that tracks the base mark (paper section 2.4)."""
 
-    height: float = 2.5
+    height: float = checked(2.5, in_range(0.0, 20.0, lo_open=True, unit="m"))
     """m above the table; paper section 2.4."""
-    width_px: int = 640
-    height_px: int = 480
+    width_px: int = checked(640, integer(1, 10000))
+    height_px: int = checked(480, integer(1, 10000))
     """Kinect v1 RGB resolution."""
-    horizontal_fov_deg: float = 62.0
+    horizontal_fov_deg: float = checked(62.0, in_range(0.0, 180.0, lo_open=True, hi_open=True, unit="deg"))
     """deg. Kinect v1 RGB field of view (about 62 x 48.6 deg): at 2.5 m a pixel is about 4.7 mm, the paper's
     'approximately 4 mm'."""
-    rate_hz: float = 30.0
+    rate_hz: float = checked(30.0, in_range(0.0, 1000.0, lo_open=True, unit="Hz"))
     """Kinect v1 frame rate."""
-    latency_s: float = 0.066
+    latency_s: float = checked(0.066, in_range(0.0, 10.0, unit="s"))
     """s from exposure to a position estimate. ASSUMED two frames (USB transfer plus blob detection)."""
-    noise_px: float = 0.3
+    noise_px: float = checked(0.3, in_range(0.0, 1000.0, unit="px"))
     """Centroid noise, one sigma, in pixels. ASSUMED for a blob of a few hundred pixels."""
+    mode: str = checked("model", one_of("model", "rendered"))
+    """``model``: the fast measurement model (no images); ``rendered``: a VTK-rendered overhead camera whose
+    frames go through the OpenCV blob pipeline (``hardware_interface.vision``), about 20 ms per frame."""
+    calibration_file: str = checked("", file_or_empty())
+    """Rendered mode: a calibration file (``idse vision calibrate``); empty calibrates at build time from rendered
+    frames of known targets (``diagrams.rendered_camera.CALIBRATION_TARGETS``), as the lab calibrates its Kinect."""
+    mark_hsv_lower: list[int] = checked(length(3), each(integer(0, 255)), default_factory=lambda: [40, 100, 30])
+    """OpenCV HSV (hue 0..179 = deg / 2, saturation and value 0..255) lower corner of the mark colour. ASSUMED
+    band around the dark green of the paper's marks (hue 130 deg): hue 80..180 deg, saturation >= 0.4, value
+    0.12..0.8; the red table (hue 0) and the grey chassis (saturation < 0.1) fall outside."""
+    mark_hsv_upper: list[int] = checked(length(3), each(integer(0, 255)), default_factory=lambda: [90, 255, 200])
+    """Upper corner of the mark colour band; see ``mark_hsv_lower``."""
+    min_blob_area_px: int = checked(20, integer(1, 100000))
+    """Smallest blob taken for a mark. ASSUMED: a sixth of the 3 cm mark's 130 pixels, far above sensor specks."""
+
+    def check_fields(self):
+        lo, hi = self.mark_hsv_lower, self.mark_hsv_upper
+        for name, v in (("mark_hsv_lower", lo), ("mark_hsv_upper", hi)):
+            if len(v) == 3 and not 0 <= v[0] <= 179:
+                yield name, f"hue must be 0..179 (OpenCV units, deg / 2), got {v[0]!r}"
+        if len(lo) == 3 and len(hi) == 3 and any(a > b for a, b in zip(lo, hi)):
+            yield "mark_hsv_lower", f"must not exceed mark_hsv_upper {hi!r} in any entry, got {lo!r}"
 
     @property
     def pixel_size(self) -> float:
@@ -316,14 +389,14 @@ class CameraParameters:
 class BusParameters:
     """The TTL bus through the CM-700 and the PC loop (paper sections 2.3 and 3.3)."""
 
-    period_s: float = 0.01
+    period_s: float = checked(0.01, in_range(0.0, 1.0, lo_open=True, unit="s"))
     """s. ASSUMED 100 Hz: the PC-to-CM-700 MATLAB loop; the paper does not give its rate."""
-    command_delay_samples: int = 1
+    command_delay_samples: int = checked(1, integer(0, MAX_DELAY_SAMPLES))
     """Bus periods between a command leaving the PC and reaching the servo. ASSUMED one period."""
-    measurement_delay_samples: int = 1
+    measurement_delay_samples: int = checked(1, integer(0, MAX_DELAY_SAMPLES))
     """Bus periods between an encoder sample and its arrival at the PC. ASSUMED one period."""
-    baud_rate: int = 1_000_000
-    """bps; MX baud register value 1 (DESIGN.md section 4)."""
+    baud_rate: int = checked(1_000_000, integer(1200, 4_500_000))
+    """bps; MX baud register value 1 (docs/dynamixel.md)."""
 
 
 def replace(obj, **changes):

@@ -6,8 +6,8 @@ can exchange with nothing (linear momentum in x, y and angular momentum about a 
 
     M_bb vb + M_bm qd = h_B,   h_B = [Px, Py, L_O - (x Py - y Px)],
 
-where the first three rows of M v are [Px, Py, angular momentum about the *moving* base origin] (DESIGN.md
-momentum pitfall) and L_O is the conserved angular momentum about the world z axis. Hence
+where the first three rows of M v are [Px, Py, angular momentum about the *moving* base origin] (docs/drake.md,
+"Momentum rows") and L_O is the conserved angular momentum about the world z axis. Hence
 
     vb = C qd + d,  C = -M_bb^-1 M_bm,  d = M_bb^-1 h_B,
     v_e = (J_m + J_b C) qd + J_b d = J* qd + drift.

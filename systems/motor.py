@@ -5,7 +5,7 @@ Physics, per motor at the joint side (gear ratio N, gearbox efficiency eta, SI u
     i = (V - Ke N w) / R            (inductance neglected, or a first-order lag on V; see ``DcMotors``)
     tau = eta N Kt i
 
-Stability with a 1 ms discrete MultibodyPlant (DESIGN.md section 3): the back-EMF part of the torque,
+Stability with a 1 ms discrete MultibodyPlant (docs/drake.md): the back-EMF part of the torque,
 -b_emf w with b_emf = eta N^2 Kt Ke / R, is NOT fed back by this block. ``apply_back_emf_damping`` puts it on
 the joint as viscous damping, which the plant integrates implicitly. The block outputs the remainder,
 

@@ -1,5 +1,5 @@
 """GJM from the plant against independent answers: finite differences of an integrated free-floating motion,
-the fixed-base limit, and reaction null-space dimensions (DESIGN.md section 7)."""
+the fixed-base limit, and reaction null-space dimensions (docs/physics_checks.md)."""
 
 import numpy as np
 import pytest
@@ -166,7 +166,8 @@ def test_reaction_null_space_dimensions_and_base_stillness():
 
 
 def test_first_rows_of_m_v_are_momentum_about_the_moving_base_origin():
-    """DESIGN.md pitfall: row 3 of M v is the angular momentum about the base origin, not the world origin."""
+    """docs/drake.md, "Momentum rows": row 3 of M v is the angular momentum about the base origin, not the world
+    origin."""
     handles = make_plant(named_configuration("planar3"))
     plant = handles.plant
     ctx = plant.CreateDefaultContext()

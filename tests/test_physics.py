@@ -1,4 +1,4 @@
-"""Conservation laws of the free-floating model: momentum, CoM and energy (DESIGN.md section 7).
+"""Conservation laws of the free-floating model: momentum, CoM and energy (docs/physics_checks.md).
 
 Continuous plant, Runge-Kutta 5 with tight error control. Tolerances are relative to the momentum and energy
 scales of each run; the aim of 1e-9 relative is met with margin.

@@ -15,7 +15,8 @@ def test_plan_default_case_study_writes_csv_preview_and_model(idse, tmp_path):
     proc = idse("plan", "--out", str(out))
     assert proc.returncode == 0, proc.stderr
     assert "feasible: yes" in proc.stdout
-    assert sorted(p.name for p in out.iterdir()) == ["model.sdf", "plan.csv", "preview.json"]
+    # The manifest (models.fileio.MANIFEST) records what the run wrote, so a later run replaces exactly that.
+    assert sorted(p.name for p in out.iterdir()) == [".idse-manifest.json", "model.sdf", "plan.csv", "preview.json"]
     assert _header(out / "plan.csv") == ["t", "q_joint1", "q_joint3", "qd_joint1", "qd_joint3", "base_x", "base_y",
                                          "base_yaw", "ee_ref_x", "ee_ref_y", "ee_ref_z"]
     rows = (out / "plan.csv").read_text().splitlines()
@@ -28,7 +29,7 @@ def test_plan_default_case_study_writes_csv_preview_and_model(idse, tmp_path):
                                                      "air_supply"}
     assert report["summary"]["ee_travel_m"] > 0.6
     assert "<model name=\"free_base_arm\">" in (out / "model.sdf").read_text()
-    assert not [p for p in out.iterdir() if p.name.startswith(".")]
+    assert not [p for p in out.iterdir() if p.name.startswith(".") and p.name != ".idse-manifest.json"]
 
 
 def test_plan_json_and_search_from_a_scenario(idse, tmp_path):
@@ -49,8 +50,8 @@ search:
     out = tmp_path / "o"
     proc = idse("plan", str(scenario), "--out", str(out), "--search", "--json")
     assert proc.returncode == 0, proc.stderr
-    assert "search: 4 lines scanned" in proc.stdout
-    report = json.loads(proc.stdout[proc.stdout.index("{"):])
+    report = json.loads(proc.stdout)  # --json: stdout is the JSON document and nothing else
+    assert report["search_scanned"] == 4 and 1 <= len(report["search"]) <= 2  # the best (top 2) of 4 lines
     assert report["summary"]["duration_s"] == 12.0
     assert report["search"][0]["direction_deg"] == 150.0
     assert abs(report["path"]["direction"][0] - math.cos(math.radians(150))) < 1e-9

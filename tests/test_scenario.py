@@ -6,7 +6,8 @@ from diagrams.scenario import Scenario, load_scenario, scenario_yaml
 from models.errors import IdseError
 from tests.conftest import REPO
 
-EXAMPLES = sorted((REPO / "scenarios").glob("*.yaml"))
+EXAMPLES = sorted(p for p in (REPO / "scenarios").glob("*.yaml") if not p.name.startswith("campaign_"))
+"""Example scenarios (campaign_*.yaml are campaign files, tested in tests/test_campaign.py)."""
 
 
 def test_default_scenario_is_the_paper_case_study():

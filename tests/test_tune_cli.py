@@ -30,7 +30,7 @@ def test_tune_writes_json_and_plot_with_the_documented_keys(tmp_path):
         assert {"overshoot_percent", "settling_time_s", "peak_current_a"} <= set(joint["nonlinear"])
     assert json.loads((out / "tuning.json").read_text()) == data
     assert (out / "step_response.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    assert not [p for p in out.iterdir() if p.name.startswith(".")]
+    assert not [p for p in out.iterdir() if p.name.startswith(".") and p.name != ".idse-manifest.json"]
 
 
 def _one_line_error(proc: subprocess.CompletedProcess, *words: str) -> None:

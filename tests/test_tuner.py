@@ -111,8 +111,8 @@ def test_given_gains_are_analyzed_not_tuned():
 
 
 @pytest.mark.parametrize("field, value, message", [
-    ("overshoot_percent", -1.0, r"criteria\.overshoot_percent: must be zero or positive"),
-    ("settling_time_s", 0.0, r"criteria\.settling_time_s: must be a positive number"),
+    ("overshoot_percent", -1.0, r"criteria\.overshoot_percent: must be in \[0, 100\] %, got -1\.0"),
+    ("settling_time_s", 0.0, r"criteria\.settling_time_s: must be in \(0, 100\] s, got 0\.0"),
     ("rise_time_s", 2.0, r"criteria\.rise_time_s: must not exceed settling_time_s"),
     ("phase_margin_deg", 95.0, r"criteria\.phase_margin_deg"),
 ])
@@ -124,7 +124,7 @@ def test_impossible_criterion_is_rejected_naming_the_field(field, value, message
 def test_negative_given_gain_is_rejected_naming_the_field():
     from tuning.criteria import JointGains
 
-    with pytest.raises(IdseError, match=r"gains\.joint1\.Kd: must be zero or positive"):
+    with pytest.raises(IdseError, match=r"gains\.joint1\.Kd: must be in \[0, 1e\+06\] V s/rad, got -1\.0"):
         validate_spec(TuningSpec(gains={"joint1": JointGains(Kp=1.0, Ki=0.0, Kd=-1.0)}))
 
 

@@ -235,9 +235,11 @@ def tune_pid(model: JointModel, pd: PdDesign, spec: TuningSpec, max_iterations: 
     v_max = model.supply_voltage
     step = spec.step_rad
     tf = spec.derivative_filter_s
-    # Aim 10 % inside each limit so the nonlinear loop (digital, saturating) still meets them.
+    # Aim inside each limit so the nonlinear loop (digital, saturating) still meets them. Overshoot needs the
+    # widest margin: the 1 ms digital PID on the nonlinear free-base plant overshoots ~1.3 points more than the
+    # linear model (case study: 4.0 % linear gave 5.33 % nonlinear at 0.8 x the limit; 0.6 x gives 4.3 %).
     inner = TuningCriteria(
-        rise_time_s=0.9 * crit.rise_time_s, overshoot_percent=0.8 * crit.overshoot_percent,
+        rise_time_s=0.9 * crit.rise_time_s, overshoot_percent=0.6 * crit.overshoot_percent,
         settling_time_s=0.9 * crit.settling_time_s, settling_band=crit.settling_band,
         steady_state_error=0.5 * crit.steady_state_error, phase_margin_deg=crit.phase_margin_deg + 5.0,
     )

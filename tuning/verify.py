@@ -3,7 +3,7 @@
 The MultibodyPlant (discrete, ``spec.plant_time_step_s``) carries the configuration's locked joints welded and the
 free planar base. The motors are ``systems.motor.DcMotors`` (voltage clamped at the supply, current clamped at the
 stall current), with each joint's back-EMF damping eta N^2 Kt Ke / R on the joint (``apply_back_emf_damping``:
-integrated implicitly by the plant, DESIGN.md section 3). One joint steps while the other joints' controllers hold
+integrated implicitly by the plant, docs/drake.md). One joint steps while the other joints' controllers hold
 their angles.
 """
 

@@ -190,13 +190,10 @@ def save_calibration(cal: Calibration, path: Path) -> None:
 
 def load_calibration(path) -> Calibration:
     """A calibration file written by ``save_calibration`` (``idse vision calibrate``); IdseError if unusable."""
+    from models.yamlio import parse_yaml_text, read_text
+
     p = Path(path)
-    try:
-        data = yaml.safe_load(p.read_text())
-    except OSError as e:
-        raise IdseError(f"{p}: cannot read calibration ({e.strerror})") from None
-    except yaml.YAMLError as e:
-        raise IdseError(f"{p}: not YAML ({str(e).splitlines()[0]})") from None
+    data = parse_yaml_text(read_text(p, "calibration"), str(p))  # unreadable, not UTF-8, malformed: one line
     if not isinstance(data, dict) or "homography" not in data:
         raise IdseError(f"{p}: not a calibration file (no 'homography')")
     known = {"homography", "camera_position", "width_px", "height_px", "residual_px", "points", "camera_from"}

@@ -2,9 +2,13 @@
 
 import argparse
 import json
+import math
 
 from models.configurations import load_parameters
+from models.constraints import show
 from models.design import PAPER_COM_OFFSET_M, design_report, format_report
+from models.errors import IdseError
+from models.parameters import LINK_NAMES
 
 NAME = "design"
 HELP = "report mass ratios, CoM offset and base/end-effector motion radii (paper section 2.2), and ballast"
@@ -12,19 +16,27 @@ HELP = "report mass ratios, CoM offset and base/end-effector motion radii (paper
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """The command-line options of this subcommand."""
-    p.add_argument("--config", default="spatial6", help="named configuration (see 'idse model list')")
-    p.add_argument("--params", help="YAML parameter file overriding the configuration's parameters")
+    p.add_argument("--config", default="spatial6", metavar="NAME", help="named configuration (see 'idse model list')")
+    p.add_argument("--params", metavar="FILE", help="YAML parameter file overriding the configuration's parameters")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
-    p.add_argument("--target-radius", type=float, default=PAPER_COM_OFFSET_M,
+    p.add_argument("--target-radius", type=float, default=PAPER_COM_OFFSET_M, metavar="M",
                    help="base-motion radius in m the ballast design aims at (default: the paper's 0.114)")
-    p.add_argument("--ballast-link", default="link6", help="link that carries the ballast (default link6)")
-    p.add_argument("--ballast-position", type=float, default=1.0,
+    p.add_argument("--ballast-link", default="link6", metavar="LINK",
+                   help="link that carries the ballast (default link6)")
+    p.add_argument("--ballast-position", type=float, default=1.0, metavar="FRACTION",
                    help="ballast position along the link, 0 proximal to 1 distal (default 1)")
 
 
 def run(args: argparse.Namespace) -> int:
     """Run the subcommand; returns the exit status."""
     params = load_parameters(args.config, args.params)
+    if not (math.isfinite(args.target_radius) and 0 < args.target_radius <= 10):
+        raise IdseError(f"--target-radius: must be a length in (0, 10] m, got {show(args.target_radius)}")
+    if args.ballast_link not in LINK_NAMES:
+        raise IdseError(f"--ballast-link: unknown link {show(args.ballast_link)} (known: {', '.join(LINK_NAMES)})")
+    if not (math.isfinite(args.ballast_position) and 0 <= args.ballast_position <= 1):
+        raise IdseError(f"--ballast-position: must be in [0, 1] (0 proximal, 1 distal), got "
+                        f"{show(args.ballast_position)}")
     report = design_report(params, args.target_radius, args.ballast_link, args.ballast_position)
     if args.json:
         print(json.dumps({"config": args.config, **report.as_dict()}, indent=2))

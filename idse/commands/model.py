@@ -17,9 +17,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     sub = p.add_subparsers(dest="model_command", required=True, metavar="ACTION")
     sub.add_parser("list", help="list the named configurations")
     e = sub.add_parser("export", help="write the model of a configuration as an .sdf file that Parser loads")
-    e.add_argument("--config", default="spatial6", help="named configuration")
-    e.add_argument("--params", help="YAML parameter file overriding the configuration's parameters")
-    e.add_argument("--out", required=True, help="output .sdf file")
+    e.add_argument("--config", default="spatial6", metavar="NAME",
+                   help="named configuration (see 'idse model list'; default spatial6)")
+    e.add_argument("--params", metavar="FILE", help="YAML parameter file overriding the configuration's parameters")
+    e.add_argument("--out", required=True, metavar="FILE.sdf", help="output .sdf file (its folder must exist)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -30,7 +31,11 @@ def run(args: argparse.Namespace) -> int:
             print(f"{name:12s} {text}\n{'':12s} active: {joints}")
         return 0
     params = load_parameters(args.config, args.params)
+    if not args.out.strip():
+        raise IdseError("--out: empty path; give an .sdf file")
     out = Path(args.out)
+    if out.is_dir():
+        raise IdseError(f"--out: '{out}' is a folder; give an .sdf file")
     if out.suffix != ".sdf":
         raise IdseError(f"--out: the model file must end in .sdf, got '{out}'")
     if not out.parent.is_dir():

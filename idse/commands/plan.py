@@ -11,13 +11,15 @@ from pathlib import Path
 
 from models.arm_sdf import arm_sdf
 from models.configurations import load_parameters
+from models.constraints import validate
 from models.errors import IdseError
 from models.fileio import check_output_dir, staged_output
-from models.yamlio import loads_typed, parse_yaml_text
+from models.yamlio import loads_typed, parse_yaml_text, read_text
 from planning import default_case_study_search, default_case_study_trajectory
 from planning.planner import Planner, plan_trajectory
 from planning.search import best_feasible, search_lines
-from planning.spec import PlanScenario, SearchSpec
+from planning.spec import JOINT_MODES, PlanScenario, SearchSpec
+from planning.work import check_search_work, check_trajectory_work
 
 NAME = "plan"
 HELP = "plan a GJM joint trajectory (default: the paper's case study) and preview its feasibility"
@@ -25,10 +27,17 @@ HELP = "plan a GJM joint trajectory (default: the paper's case study) and previe
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """The command-line options of this subcommand."""
-    p.add_argument("scenario", nargs="?", help="plan YAML (config, params_file, trajectory, search); "
+    p.add_argument("scenario", nargs="?", metavar="SCENARIO",
+                   help="plan YAML (config, params_file, trajectory, search) or a simulation scenario; "
                    "default: the case study (configuration case_study, joints 1 and 3)")
-    p.add_argument("--out", help="output folder for plan.csv, preview.json and model.sdf (required unless --search)")
-    p.add_argument("--json", action="store_true", help="print the preview report as JSON")
+    p.add_argument("--out", metavar="DIR",
+                   help="output folder for plan.csv, preview.json and model.sdf (required unless --search)")
+    p.add_argument("--json", action="store_true", help="print the preview report as JSON (and nothing else)")
+    p.add_argument("--check", action="store_true",
+                   help="only validate the plan file and estimate its work; write nothing")
+    p.add_argument("--allow-long", action="store_true",
+                   help="plan even when the estimated work is above the stated limits (longer than the air supply, "
+                        "more samples or steps than models/limits.py allows)")
     p.add_argument("--search", action="store_true",
                    help="scan the scenario's family of straight lines, print the best, and plan the top one")
 
@@ -42,10 +51,7 @@ def load_scenario(path: str | None) -> PlanScenario:
     if path is None:
         return PlanScenario(config="case_study", trajectory=default_case_study_trajectory(),
                             search=default_case_study_search())
-    try:
-        text = Path(path).read_text()
-    except OSError as e:
-        raise IdseError(f"{path}: cannot read ({e.strerror})") from None
+    text = read_text(path, "plan file")
     data = parse_yaml_text(text, str(path)) or {}
     from diagrams.scenario import is_simulation_scenario
     from diagrams.scenario import load_scenario as load_simulation_scenario
@@ -63,6 +69,7 @@ def load_scenario(path: str | None) -> PlanScenario:
         pf = Path(scenario.params_file)
         if not pf.is_absolute():
             scenario.params_file = str(Path(path).parent / pf)
+    validate(scenario)
     return scenario
 
 
@@ -74,18 +81,31 @@ def run(args: argparse.Namespace) -> int:
         check_output_dir(args.out)
     scenario = load_scenario(args.scenario)
     params = load_parameters(scenario.config, scenario.params_file or None)
+    if args.search:
+        check_search_work(scenario.search, args.allow_long)
+    else:
+        check_trajectory_work(scenario.trajectory, params, args.allow_long)
+    if args.check:
+        print(f"plan: valid; {scenario.trajectory.planned_duration_s():.4g} s")
+        return 0
     planner = Planner(params)
     spec = scenario.trajectory
     search_rows = None
+    if args.search and spec.mode in JOINT_MODES:
+        raise IdseError(f"--search: scans end-effector lines, but trajectory.mode '{spec.mode}' prescribes the "
+                        "joints")
     if args.search:
         candidates = search_lines(spec, scenario.search, params, planner)
         feasible = [c for c in candidates if c.feasible]
-        print(f"search: {len(candidates)} lines scanned, {len(feasible)} feasible; best first:")
-        for c in feasible[: scenario.search.top]:
-            print(f"  {c.line()}")
+        if not args.json:  # with --json, stdout is the JSON document only (the ranking is in it)
+            print(f"search: {len(candidates)} lines scanned, {len(feasible)} feasible; best first:")
+            for c in feasible[: scenario.search.top]:
+                print(f"  {c.line()}")
         best = best_feasible(candidates)
         spec = best.spec(spec)
+        check_trajectory_work(spec, params, args.allow_long)
         search_rows = [c.__dict__ for c in feasible[: scenario.search.top]]
+        scanned = len(candidates)
     plan = plan_trajectory(spec, params, planner)
     report = plan.preview
     sing = report.check("singularity")
@@ -96,9 +116,16 @@ def run(args: argparse.Namespace) -> int:
     data = report.to_dict()
     data["configuration"] = scenario.config
     data["start_joints"] = dict(spec.start_joints)
-    data["path"] = dict(spec.path.__dict__)
+    if spec.mode == "joint":
+        data["joint_waypoints"] = [dict(w) for w in spec.joint_waypoints]
+        data["segment_durations_s"] = [seg.duration for seg in plan.extras["segments"]]
+    elif spec.mode == "reorient":
+        data["reorient"] = dict(spec.reorient.__dict__)
+    else:
+        data["path"] = dict(spec.path.__dict__)
     if search_rows is not None:
         data["search"] = search_rows
+        data["search_scanned"] = scanned
     if args.out is not None:
         with staged_output(Path(args.out)) as stage:
             (stage / "plan.csv").write_text(plan.csv_text())

@@ -132,17 +132,12 @@ def _is_image(path: Path) -> bool:
 
 def load_points(path) -> list[list[list[float]]]:
     """The points file: one list of [x, y, z] (m) per frame; IdseError naming the first bad entry."""
-    import yaml
 
     from models.errors import IdseError
+    from models.yamlio import parse_yaml_text, read_text
 
     p = Path(path)
-    try:
-        data = yaml.safe_load(p.read_text())
-    except OSError as e:
-        raise IdseError(f"{p}: cannot read points file ({e.strerror})") from None
-    except yaml.YAMLError as e:
-        raise IdseError(f"{p}: not YAML ({str(e).splitlines()[0]})") from None
+    data = parse_yaml_text(read_text(p, "points file"), str(p))  # unreadable, not UTF-8, malformed: one line
     if not isinstance(data, dict) or not isinstance(data.get("frames"), list) or set(data) != {"frames"}:
         raise IdseError(f"{p}: expected a mapping with one key 'frames' (a list of point lists, one per frame)")
     frames = []

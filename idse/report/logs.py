@@ -54,11 +54,10 @@ def write_csv(log: RunLog, path: Path, metadata_line: bool = False) -> Path:
 
 def read_csv(path: Path) -> RunLog:
     """Read a CSV written by :func:`write_csv` (or any CSV whose header starts with 't') back into a RunLog."""
+    from models.yamlio import read_text
+
     path = Path(path)
-    try:
-        lines = path.read_text().splitlines()
-    except OSError as e:
-        raise IdseError(f"run log: cannot read '{path}' ({e.strerror})") from None
+    lines = read_text(path, "run log").splitlines()  # unreadable, a folder or not UTF-8: one line
     joint_names: list[str] = []
     metadata: dict[str, Any] = {}
     if lines and lines[0].startswith(CSV_MAGIC):
