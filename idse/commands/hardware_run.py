@@ -11,10 +11,10 @@ HELP = ("run a scenario on the arm's servos (or the emulator) with the simulatio
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """The command-line options of this action."""
-    p.add_argument("scenario", help="scenario YAML file (see scenarios/); hardware.* fields set the bus and guards")
+    p.add_argument("scenario", metavar="SCENARIO", help="scenario YAML file (see scenarios/); hardware.* fields set the bus and guards")
     p.add_argument("--port", required=True, help="servo bus: a device path (/dev/ttyUSB0, a pty) or a pyserial URL "
                                                  "(socket://127.0.0.1:PORT)")
-    p.add_argument("--imu-port", default=None, help="IMU link (XBee) port; without it the IMU outputs are NaN")
+    p.add_argument("--imu-port", default=None, metavar="P", help="IMU link (XBee) port; without it the IMU outputs are NaN")
     p.add_argument("--camera", default=None, metavar="SOURCE",
                    help="overhead camera for the base pose: kinect, camera:N (a video device), a folder of frames or "
                         "a video file (replayed at its frame times); default: the scenario's hardware.camera, "
@@ -22,13 +22,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--calibration", default=None, metavar="FILE",
                    help="the camera's calibration (idse vision calibrate); default: hardware.camera_calibration, "
                         "else instrumentation.camera.calibration_file")
-    p.add_argument("--baud", type=int, default=None,
+    p.add_argument("--baud", type=int, default=None, metavar="B",
                    help="bus baud rate (default: the scenario's instrumentation.bus.baud_rate, 1000000)")
     p.add_argument("--both", action="store_true",
                    help="IDSE mode: run the simulation beside the hardware from the same controller, one log")
-    p.add_argument("--out", required=True, help="output folder (created if needed)")
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder (created if needed)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a scenario field by its dotted path, e.g. --set duration_s=2 (repeatable)")
+                   help="override a scenario field by its dotted path; VALUE is YAML, e.g. --set duration_s=2 "
+                        "(repeatable)")
     p.add_argument("--json", action="store_true", help="print summary.json to stdout")
     p.add_argument("--quiet", action="store_true", help="no progress line")
 

@@ -1,0 +1,118 @@
+"""Disturbances and model errors of a robustness study, set per trial through the Drake context.
+
+- ``add_disturbances``: one C++-evaluated ``SymbolicVectorSystem`` feeding the plant's applied generalized-force
+  input: base force/torque pulses on the planar base's coordinates (x, y, yaw) and Gaussian joint torque noise.
+  Its amplitudes, timing and noise seeds are numeric *parameters* of that system, so one built diagram runs any
+  number of trials (``set_disturbance_parameters``).
+- ``apply_model_errors``: mass and rotational inertia of every moving body as plant parameters in the context.
+- ``scaled_lengths``: link lengths of the simulated arm (structural: the model is rebuilt).
+"""
+
+import dataclasses
+import math
+
+import numpy as np
+from pydrake.symbolic import MakeVectorVariable, Variable, floor, if_then_else, logical_and
+from pydrake.systems.primitives import SymbolicVectorSystem
+
+from models.parameters import ArmParameters
+from systems.comm import gaussian_noise_expressions, lcg_seeds
+
+NO_REPEAT_S = 1e30
+"""Pulse interval standing for 'once' (phase arithmetic without a branch)."""
+NAME = "disturbances"
+
+
+def _streams(n_joints: int) -> int:
+    return 2 * ((n_joints + 1) // 2)
+
+
+def disturbance_parameters(settings, n_joints: int) -> np.ndarray:
+    """The system's parameter vector for ``settings`` (a ``DisturbanceSettings``)."""
+    rng = np.random.default_rng(settings.seed)
+    angle = rng.uniform(0.0, 2.0 * math.pi)
+    sign = 1.0 if rng.uniform() < 0.5 else -1.0
+    interval = settings.pulse_interval_s if settings.pulse_interval_s > 0 else NO_REPEAT_S
+    head = [settings.base_force_n * math.cos(angle), settings.base_force_n * math.sin(angle),
+            sign * settings.base_torque_nm, settings.pulse_start_s, settings.pulse_duration_s, interval,
+            settings.joint_torque_noise_nm]
+    return np.array(head + lcg_seeds(settings.seed + 7919, _streams(n_joints)), dtype=float)
+
+
+def add_disturbances(builder, handles, settings):
+    """Add the disturbance source and connect it to the plant's applied generalized-force input."""
+    plant = handles.plant
+    n = len(handles.joint_names)
+    m = _streams(n)
+    nv = plant.num_velocities()
+    t = Variable("t")
+    p = MakeVectorVariable(7 + m, "disturbance_p")
+    x = MakeVectorVariable(m, "disturbance_x")
+    fx, fy, tau, t0, width, interval, sigma = p[:7]
+    normals, nxt = gaussian_noise_expressions(x, list(p[7:]))
+    since = t - t0
+    phase = since - interval * floor(since / interval)
+    on = if_then_else(logical_and(t >= t0, phase < width), 1.0, 0.0)
+    out = [0.0 * t] * nv
+    for k, value in zip(handles.base_v, (fx, fy, tau)):
+        out[int(k)] = on * value
+    for i, k in enumerate(handles.joint_v):
+        out[int(k)] = sigma * normals[i]
+    system = SymbolicVectorSystem(time=t, state=x, input=np.array([], dtype=object), parameter=p,
+                                  dynamics=np.array(nxt), output=np.array(out), time_period=settings.noise_period_s)
+    system.set_name(NAME)
+    builder.AddSystem(system)
+    builder.Connect(system.get_output_port(), plant.get_applied_generalized_force_input_port())
+    return system
+
+
+def set_disturbance_parameters(diagram, root_context, settings, n_joints: int) -> bool:
+    """Write ``settings`` into the disturbance system's parameters in ``root_context``; False if it is absent."""
+    if not diagram.HasSubsystemNamed(NAME):
+        return False
+    system = diagram.GetSubsystemByName(NAME)
+    ctx = system.GetMyMutableContextFromRoot(root_context)
+    ctx.get_mutable_numeric_parameter(0).SetFromVector(disturbance_parameters(settings, n_joints))
+    return True
+
+
+def moving_bodies(plant) -> list:
+    """Every body of the plant but the world and those welded to it (the table)."""
+    from pydrake.multibody.tree import BodyIndex
+
+    bodies = [plant.get_body(BodyIndex(i)) for i in range(plant.num_bodies())]
+    return [b for b in bodies if b.index() != plant.world_body().index() and not plant.IsAnchored(b)]
+
+
+def apply_model_errors(plant, plant_context, errors) -> None:
+    """Scale each moving body's mass and rotational inertia (about its CoM) in ``plant_context``."""
+    from pydrake.multibody.tree import SpatialInertia, UnitInertia
+
+    if errors.mass_scale == 1.0 and errors.inertia_scale == 1.0:
+        return
+    for body in moving_bodies(plant):
+        M = body.default_spatial_inertia()
+        p = M.get_com()
+        M_cm = M.Shift(p)
+        G = M_cm.get_unit_inertia().CopyToFullMatrix3() * errors.inertia_scale
+        G_cm = UnitInertia(G[0, 0], G[1, 1], G[2, 2], G[0, 1], G[0, 2], G[1, 2])
+        scaled = SpatialInertia(M_cm.get_mass() * errors.mass_scale, np.zeros(3), G_cm).Shift(-p)
+        body.SetSpatialInertiaInBodyFrame(plant_context, scaled)
+
+
+def scaled_lengths(params: ArmParameters, scale: float) -> ArmParameters:
+    """``params`` with every link length times ``scale`` (the same object when ``scale`` is 1)."""
+    if scale == 1.0:
+        return params
+    links = [dataclasses.replace(link, length=link.length * scale) for link in params.links]
+    return dataclasses.replace(params, links=links)
+
+
+def apply_context_variations(run, root_context) -> None:
+    """The scenario's model errors and disturbances written into a fresh root context of ``run``."""
+    scenario = run.scenario
+    plant = run.station.plant
+    apply_model_errors(plant, plant.GetMyMutableContextFromRoot(root_context), scenario.model_errors)
+    if scenario.disturbances.enabled:
+        n = len(run.station.handles.joint_names)
+        set_disturbance_parameters(run.diagram, root_context, scenario.disturbances, n)
