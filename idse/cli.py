@@ -1,13 +1,13 @@
 """The ``idse`` console command: dispatches to one module per subcommand in ``idse.commands``."""
 
 import argparse
-import importlib
 import logging
 import os
 import re
 import sys
 import traceback
 
+from idse.commands import add_subcommands
 from models.errors import IdseError
 
 DESCRIPTION = """\
@@ -47,16 +47,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = OneLineParser(prog="idse", description=DESCRIPTION, epilog=EPILOG,
                            formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for name in COMMAND_MODULES:
-        try:
-            module = importlib.import_module(f"idse.commands.{name}")
-        except ModuleNotFoundError as e:
-            if e.name == f"idse.commands.{name}":
-                continue
-            raise
-        p = sub.add_parser(module.NAME, help=module.HELP, description=module.HELP)
-        module.add_arguments(p)
-        p.set_defaults(_run=module.run)
+    add_subcommands(sub, COMMAND_MODULES, "_run")
     return parser
 
 

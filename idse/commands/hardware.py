@@ -5,7 +5,8 @@ Each action is a module ``idse.commands.hardware_<action>`` with ``NAME``, ``HEL
 """
 
 import argparse
-import importlib
+
+from idse.commands import add_subcommands
 
 NAME = "hardware"
 HELP = "talk to the arm's servos and IMUs over serial ports: scan the bus, read a servo, run a scenario on hardware"
@@ -15,16 +16,7 @@ ACTION_MODULES = ("hardware_scan", "hardware_read", "hardware_run")
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """One sub-parser per action module that exists."""
     sub = p.add_subparsers(dest="hardware_action", required=True, metavar="ACTION")
-    for name in ACTION_MODULES:
-        try:
-            module = importlib.import_module(f"idse.commands.{name}")
-        except ModuleNotFoundError as e:
-            if e.name == f"idse.commands.{name}":
-                continue
-            raise
-        action = sub.add_parser(module.NAME, help=module.HELP, description=module.HELP)
-        module.add_arguments(action)
-        action.set_defaults(_hardware_run=module.run)
+    add_subcommands(sub, ACTION_MODULES, "_hardware_run")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -11,10 +11,12 @@ HELP = ("run a scenario on the arm's servos (or the emulator) with the simulatio
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """The command-line options of this action."""
-    p.add_argument("scenario", metavar="SCENARIO", help="scenario YAML file (see scenarios/); hardware.* fields set the bus and guards")
+    p.add_argument("scenario", metavar="SCENARIO",
+                   help="scenario YAML file (see scenarios/); hardware.* fields set the bus and guards")
     p.add_argument("--port", required=True, help="servo bus: a device path (/dev/ttyUSB0, a pty) or a pyserial URL "
                                                  "(socket://127.0.0.1:PORT)")
-    p.add_argument("--imu-port", default=None, metavar="P", help="IMU link (XBee) port; without it the IMU outputs are NaN")
+    p.add_argument("--imu-port", default=None, metavar="P",
+                   help="IMU link (XBee) port; without it the IMU outputs are NaN")
     p.add_argument("--camera", default=None, metavar="SOURCE",
                    help="overhead camera for the base pose: kinect, camera:N (a video device), a folder of frames or "
                         "a video file (replayed at its frame times); default: the scenario's hardware.camera, "
