@@ -9,7 +9,9 @@
    after the first ``workers`` arrivals).
    Target >= 1.8x on a 2-core machine (noisy while other work runs).
 
-``python bench/bench_campaign.py [--trials N] [--duration S]`` (defaults 40 and the full case study).
+``python bench/bench_campaign.py [--trials N] [--duration S] [--context-factors]`` (defaults 40 and the full case
+study; ``--context-factors`` adds a firmware gain-scale factor and a sensor-noise seed per trial, both set in the
+context, so the campaign still builds once).
 """
 
 import argparse
@@ -24,9 +26,14 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 
-def campaign_yaml(folder: Path, trials: int, duration: float) -> Path:
+def campaign_yaml(folder: Path, trials: int, duration: float, context_factors: bool = False) -> Path:
     levels = [0.0, 0.25, 0.5, 1.0]
-    per_level = max(1, trials // len(levels))
+    extra = ""
+    combos = len(levels)
+    if context_factors:  # also a firmware gain factor and a sensor-noise seed per trial, both in the context
+        extra = "  - path: controller.kp_scale\n    levels: [0.9, 1.1]\nvary_sensor_noise_seed: true\n"
+        combos *= 2
+    per_level = max(1, trials // combos)
     overrides = f"[duration_s={duration}]" if duration > 0 else "[]"
     path = folder / "bench.yaml"
     path.write_text(f"""name: bench
@@ -35,7 +42,7 @@ overrides: {overrides}
 factors:
   - path: disturbances.base_force_n
     levels: {levels}
-trials_per_level: {per_level}
+{extra}trials_per_level: {per_level}
 seed: 5
 """)
     return path
@@ -71,6 +78,8 @@ def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--trials", type=int, default=40)
     ap.add_argument("--duration", type=float, default=0.0, help="s per trial (0: the full case study)")
+    ap.add_argument("--context-factors", action="store_true",
+                    help="also vary a firmware gain scale and the sensor-noise seed (both through the context)")
     args = ap.parse_args()
     from diagrams.run import build_run, initialize, simulate
     from idse.campaign import trial as trial_module
@@ -79,7 +88,7 @@ def main() -> int:
 
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        path = campaign_yaml(tmp, args.trials, args.duration)
+        path = campaign_yaml(tmp, args.trials, args.duration, args.context_factors)
         spec, scenario_path = load_campaign(path)
         trials = expand_trials(spec, scenario_path)
         n = len(trials)

@@ -6,6 +6,9 @@
   number of trials (``set_disturbance_parameters``).
 - ``apply_model_errors``: mass and rotational inertia of every moving body as plant parameters in the context.
 - ``scaled_lengths``: link lengths of the simulated arm (structural: the model is rebuilt).
+- ``apply_context_variations`` also restarts the sensor-noise generators from the scenario's ``seed``
+  (``systems.comm.reseed_noise``) and, with ``controller.gains_in_context``, sets the servos' P/I/D registers.
+Motor-constant errors (``systems.motor.scaled_motor``) are structural: the constants are in the servo block.
 """
 
 import dataclasses
@@ -108,11 +111,39 @@ def scaled_lengths(params: ArmParameters, scale: float) -> ArmParameters:
     return dataclasses.replace(params, links=links)
 
 
+def firmware_register_values(run) -> np.ndarray:
+    """The servos' ``firmware_registers`` input for ``run.scenario``: P, I, D registers of the scaled gains (as
+    the firmware_pid scheme computes them at build), the default torque limit, position mode."""
+    from diagrams.run import scaled_gains
+    from diagrams.sim_station import register_values
+    from models.parameters import ServoRegisters
+    from systems.controllers import firmware_registers_from_si
+    from systems.motor import servos_for_joints
+
+    joints = list(run.plan.joint_names)
+    gains = scaled_gains(run.gains, run.scenario.controller)
+    volts = [s.supply_voltage for s in servos_for_joints(run.params, joints)]
+    regs, _, _ = firmware_registers_from_si([gains[j]["Kp"] for j in joints], [gains[j]["Ki"] for j in joints],
+                                            [gains[j]["Kd"] for j in joints], volts)
+    return register_values([ServoRegisters(p_gain=int(p), i_gain=int(i), d_gain=int(d)) for p, i, d in regs])
+
+
 def apply_context_variations(run, root_context) -> None:
-    """The scenario's model errors and disturbances written into a fresh root context of ``run``."""
+    """The scenario's model errors, disturbances, sensor-noise seed and (``controller.gains_in_context``) firmware
+    gains written into a fresh root context of ``run``."""
+    from systems.comm import reseed_noise
+
     scenario = run.scenario
     plant = run.station.plant
     apply_model_errors(plant, plant.GetMyMutableContextFromRoot(root_context), scenario.model_errors)
     if scenario.disturbances.enabled:
         n = len(run.station.handles.joint_names)
         set_disturbance_parameters(run.diagram, root_context, scenario.disturbances, n)
+    reseed_noise(run.diagram, root_context, scenario.seed - run.built_seed)
+    source = getattr(run.station, "register_source", None)
+    if source is not None:
+        ctx = source.GetMyMutableContextFromRoot(root_context)
+        values = firmware_register_values(run)
+        source.get_mutable_source_value(ctx).SetFromVector(values)
+        # What the servos now carry (a cached build serves many scenarios, as ``run.scenario`` does).
+        run.controller.firmware_registers = values.reshape(-1, 5)[:, :3].astype(int)

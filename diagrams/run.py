@@ -32,6 +32,8 @@ class Run:
     controller: ControllerDiagram
     diagram: Diagram
     simulator: Simulator | None = None
+    built_seed: int = 0
+    """``scenario.seed`` the noise blocks were built on; ``initialize`` restarts them from the scenario's own."""
 
 
 def plan_for(scenario: Scenario, params: ArmParameters):
@@ -87,6 +89,8 @@ def build_run(scenario: Scenario, meshcat=None, flat: bool = True, allow_long: b
     check_scenario_work(scenario, params, allow_long)
     plan = plan_for(scenario, params)
     gains, tuning = gains_for(scenario, params, plan)
+    # The gain scales are applied here; with gains_in_context they are also rewritten per run in the context.
+    build_gains = scaled_gains(gains, scenario.controller)
     if callable(meshcat):
         meshcat = meshcat()
     hold = max(0.0, scenario.end_time - plan.duration) + 1.0
@@ -97,13 +101,13 @@ def build_run(scenario: Scenario, meshcat=None, flat: bool = True, allow_long: b
     builder = DiagramBuilder()
     if flat:
         cports = PortSet(builder, flat=True)
-        controller = add_controller(builder, cports, scenario, params, plan, gains, hold)
+        controller = add_controller(builder, cports, scenario, params, plan, build_gains, hold)
         sports = PortSet(builder, flat=True)
         station = add_sim_station(builder, sports, scenario, true_params, controller.command_mode,
                                   controller.firmware_registers, meshcat)
         connect_flat(builder, sports, cports)
     else:
-        controller = make_controller_diagram(scenario, params, plan, gains, hold_s=hold)
+        controller = make_controller_diagram(scenario, params, plan, build_gains, hold_s=hold)
         station = make_sim_station(scenario, true_params, controller.command_mode, controller.firmware_registers,
                                    meshcat)
         builder.AddNamedSystem("station", station.diagram)
@@ -111,7 +115,20 @@ def build_run(scenario: Scenario, meshcat=None, flat: bool = True, allow_long: b
         connect_by_name(builder, station.diagram, controller.diagram)
     diagram = builder.Build()
     diagram.set_name(f"idse_{scenario.name}")
-    return Run(scenario, params, plan, gains, tuning, station, controller, diagram)
+    return Run(scenario, params, plan, gains, tuning, station, controller, diagram, built_seed=scenario.seed)
+
+
+def gains_through_context(scenario: Scenario) -> bool:
+    """Whether the gain scales reach the loop through the context (firmware_pid with ``gains_in_context``)."""
+    return scenario.controller.gains_in_context and scenario.controller.scheme == "firmware_pid"
+
+
+def scaled_gains(gains: dict, controller) -> dict:
+    """Per-joint SI gains times ``controller.kp_scale``, ``ki_scale``, ``kd_scale`` (the same dict at 1, 1, 1)."""
+    scales = {"Kp": controller.kp_scale, "Ki": controller.ki_scale, "Kd": controller.kd_scale}
+    if all(v == 1.0 for v in scales.values()):
+        return gains
+    return {j: {k: v * scales.get(k, 1.0) for k, v in g.items()} for j, g in gains.items()}
 
 
 def initialize(run: Run) -> Simulator:

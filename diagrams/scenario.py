@@ -74,6 +74,16 @@ class ControllerSettings:
     delay each way, 400 (omega = 20 rad/s) oscillates: 69 mm rms EE error on the case study against 1 mm."""
     computed_torque_kd: float = checked(20.0, in_range(0.0, 1e4, unit="1/s"))
     """1/s; computed-torque outer-loop damping (critical for kp = 100)."""
+    kp_scale: float = checked(1.0, in_range(0.0, 100.0))
+    """Factor on the PID schemes' proportional gains (tuned or given), e.g. a campaign's detuning factor."""
+    ki_scale: float = checked(1.0, in_range(0.0, 100.0))
+    """Factor on the PID schemes' integral gains."""
+    kd_scale: float = checked(1.0, in_range(0.0, 100.0))
+    """Factor on the PID schemes' derivative gains."""
+    gains_in_context: bool = False
+    """firmware_pid: the servos' P/I/D registers (from the scaled gains) reach the servo model through an input
+    whose value lives in the Drake context, so runs differing only in ``k*_scale`` share one build (a campaign
+    sets it when a factor is a gain scale). False: the registers are constants of the servo block."""
 
 
 @dataclass
@@ -118,11 +128,18 @@ class ModelErrorSettings:
 
     ``mass_scale`` scales every moving body's mass (and its rotational inertia with it), ``inertia_scale`` every
     moving body's rotational inertia about its CoM: both are plant parameters in the Drake context.
-    ``length_scale`` scales every link length of the simulated arm (the model is rebuilt)."""
+    ``length_scale`` scales every link length of the simulated arm (the model is rebuilt).
+    ``motor_constant_scale`` scales the simulated servos' torque and back-EMF constants (Kt = Ke in SI) and
+    ``resistance_scale`` their armature resistance, gearbox efficiency kept: the stall current (the current
+    limit) becomes I_stall / r, the stall torque tau_stall k / r, the no-load speed w_nl / k and the joints'
+    back-EMF damping b_emf k^2 / r. Both are structural: the constants are part of the fused servo/motor block's
+    expressions, so each distinct value is its own build."""
 
     mass_scale: float = checked(1.0, positive())
     inertia_scale: float = checked(1.0, positive())
     length_scale: float = checked(1.0, in_range(0.5, 2.0))
+    motor_constant_scale: float = checked(1.0, in_range(0.1, 10.0))
+    resistance_scale: float = checked(1.0, in_range(0.1, 10.0))
 
 
 @dataclass

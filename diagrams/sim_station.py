@@ -50,6 +50,8 @@ class SimStation:
     camera_log: VectorLogSink | None = None
     """[mark x, mark y, yaw, marks found] as the camera publishes them, one row per frame (found: 2 both marks,
     1 the first only, 0 none; always 2 for the measurement model)."""
+    register_source: object | None = None
+    """With ``controller.gains_in_context``: the ``ConstantVectorSource`` of the servos' firmware registers."""
 
     @property
     def plant(self):
@@ -82,7 +84,10 @@ def add_sim_station(builder: DiagramBuilder, ports: PortSet, scenario: Scenario,
         raise IdseError(f"controller: command mode must be one of {', '.join(COMMAND_MODES)}, got '{command_mode}'")
     inst = scenario.instrumentation
     bus = inst.bus
-    handles, scene_graph, servos = add_motorized_plant_to_builder(builder, params, scenario.plant_time_step_s)
+    errors = scenario.model_errors  # the simulated motors may differ from the nominal ones
+    handles, scene_graph, servos = add_motorized_plant_to_builder(
+        builder, params, scenario.plant_time_step_s, motor_scales=(errors.motor_constant_scale,
+                                                                   errors.resistance_scale))
     plant = handles.plant
     plant.set_name("plant")
     n = len(handles.joint_names)
@@ -95,15 +100,19 @@ def add_sim_station(builder: DiagramBuilder, ports: PortSet, scenario: Scenario,
         command = cmd_hold.output("y")
     else:
         command = None
+    register_source = None
     if command_mode == "voltage":
         actuator = add_dc_motors(builder, handles, servos)
         target = actuator.input("voltage")
         voltage_port = actuator.output("voltage_applied")
     else:
         modes = TORQUE_MODE if command_mode == "current" else "position"
+        by_input = command_mode == "position" and scenario.controller.gains_in_context
         actuator = add_servos(builder, handles, servos, registers=_registers(firmware_registers, n), modes=modes,
-                              with_registers=False)
+                              with_registers=False, register_inputs=by_input)
         target = actuator.input("goal_current" if command_mode == "current" else "goal_position")
+        if by_input:
+            register_source = add_register_source(builder, actuator, _registers(firmware_registers, n))
         voltage_port = actuator.output("voltage")
     if command is None:
         ports.export_input(target, "arm.command")
@@ -134,7 +143,26 @@ def add_sim_station(builder: DiagramBuilder, ports: PortSet, scenario: Scenario,
     if set(ports.outputs) != set(STATION_OUTPUTS) or set(ports.inputs) != set(STATION_INPUTS):
         raise AssertionError(f"sim station ports {sorted(ports.inputs)} -> {sorted(ports.outputs)} differ from "
                              "diagrams.ports")
-    return SimStation(None, handles, params, command_mode, truth_log, visualizer, meshcat, ports, camera_log)
+    station = SimStation(None, handles, params, command_mode, truth_log, visualizer, meshcat, ports, camera_log)
+    station.register_source = register_source
+    return station
+
+
+def register_values(registers: list[ServoRegisters]) -> np.ndarray:
+    """The servo block's ``firmware_registers`` input: [P, I, D, torque limit, torque mode = 0] per servo."""
+    return np.array([[r.p_gain, r.i_gain, r.d_gain, r.torque_limit, 0] for r in registers], dtype=float).ravel()
+
+
+def add_register_source(builder: DiagramBuilder, actuator, registers: list[ServoRegisters]):
+    """A ``ConstantVectorSource`` feeding the servos' ``firmware_registers`` input (its value is a parameter in
+    the context: ``source.get_mutable_source_value(context)``), and a zero ``goal_current``."""
+    from pydrake.systems.primitives import ConstantVectorSource
+
+    source = builder.AddNamedSystem("firmware_registers", ConstantVectorSource(register_values(registers)))
+    builder.Connect(source.get_output_port(), actuator.input("firmware_registers"))
+    zero = builder.AddNamedSystem("goal_current_unused", ConstantVectorSource(np.zeros(len(registers))))
+    builder.Connect(zero.get_output_port(), actuator.input("goal_current"))
+    return source
 
 
 def add_measurements(builder: DiagramBuilder, ports: PortSet, scenario: Scenario, params: ArmParameters,

@@ -232,6 +232,11 @@ def build_scenario_run(scenario: Scenario, live_meshcat: bool = False, allow_lon
     return run
 
 
+RUN_OUTPUT_NAMES = ("summary.json", "log.csv", "log.mat", "scenario.yaml", "model.sdf", "replay.html", "diagram.svg",
+                    "diagram.dot", "tuning.json")
+"""Files every simulation run may write (the figures' names depend on the joints and are checked when written)."""
+
+
 def execute_scenario(scenario: Scenario, out, live_meshcat: bool = False, progress: bool = True,
                      realtime_rate: float = 0.0, allow_long: bool = False):
     """Plan, tune, build, simulate and write every output of ``scenario`` into ``out``; (summary, files).
@@ -239,6 +244,9 @@ def execute_scenario(scenario: Scenario, out, live_meshcat: bool = False, progre
     summary.json reports the simulation loop (``sim_wall_time_s``, ``realtime_factor``) and the writing of the
     outputs (``output_wall_time_s``: log, summary metrics, files, plots, replay, diagram) separately.
     """
+    from models.fileio import check_output_names
+
+    check_output_names(out, RUN_OUTPUT_NAMES)  # a conflict found now, not after the simulation
     run = build_scenario_run(scenario, live_meshcat, allow_long)
     run.simulator.set_target_realtime_rate(realtime_rate)
     if progress:

@@ -161,6 +161,25 @@ def _stage_dir(out: Path) -> Path:
         raise IdseError(f"--out: cannot create a staging folder in '{base}' ({e.strerror})") from None
 
 
+def _refuse_conflicts(out: Path, old: dict[str, str], names) -> None:
+    """An IdseError if an entry of ``out`` named like one of ``names`` was not written there by an earlier run."""
+    for name in names:
+        have = _kind(out / name)
+        if have is not None and old.get(name) != have:
+            why = (f"it is a {'folder' if have == 'dir' else have} that an earlier run did not write"
+                   if name not in old else f"it was written as a {old[name]} but is now a {have}")
+            raise IdseError(f"--out: cannot write '{out / name}': {why} (nothing was changed; move it away or "
+                            f"choose another folder)")
+
+
+def check_output_names(out: Path, names) -> None:
+    """Before a long run: refuse at once if ``out`` holds an entry named like an output the run may write (any of
+    ``names``) that an earlier run did not write, rather than finding it after the run."""
+    out = Path(out)
+    if out.is_dir():
+        _refuse_conflicts(out, read_manifest(out), names)
+
+
 def commit_stage(stage: Path, out: Path, last: str = "summary.json") -> str:
     """Move every entry of ``stage`` into ``out`` (``last`` after all others) and return a one-line note of
     what was replaced or left alone ('' when ``out`` held nothing before).
@@ -173,13 +192,7 @@ def commit_stage(stage: Path, out: Path, last: str = "summary.json") -> str:
     names = sorted((p.name for p in stage.iterdir()), key=lambda n: (n == last, n))
     kinds = {n: ("dir" if (stage / n).is_dir() and not (stage / n).is_symlink() else "file") for n in names}
     old = read_manifest(out) if out.is_dir() else {}
-    for name in names:
-        have = _kind(out / name)
-        if have is not None and old.get(name) != have:
-            why = (f"it is a {'folder' if have == 'dir' else have} that an earlier run did not write"
-                   if name not in old else f"it was written as a {old[name]} but is now a {have}")
-            raise IdseError(f"--out: cannot write '{out / name}': {why} (nothing was changed; move it away or "
-                            f"choose another folder)")
+    _refuse_conflicts(out, old, names)
     stale = [n for n, kind in old.items() if n not in kinds and _kind(out / n) == kind]
     others = [p.name for p in out.iterdir() if p.name not in kinds and p.name not in old and p.name != MANIFEST] \
         if out.is_dir() else []

@@ -20,7 +20,9 @@ from systems.comm import (
     export_ports,
     gaussian_noise_expressions,
     keep_outputs,
+    last_symbolic_system,
     lcg_seeds,
+    register_noise_streams,
     round_expression,
 )
 
@@ -116,8 +118,13 @@ def add_camera_mark_leaves(builder: DiagramBuilder, offset: Sequence[float], par
         return keep_outputs(rows, outputs), dynamics
 
     spec = ("base_pose", 3) if state_select is None else ("base_pose", *state_select)
-    return BlockPorts(*add_symbolic_block(builder, "camera_mark", [spec], build,
-                                          2 * nreg + 1 if with_yaw else nreg, period))
+    ports = BlockPorts(*add_symbolic_block(builder, "camera_mark", [spec], build,
+                                           2 * nreg + 1 if with_yaw else nreg, period))
+    system = last_symbolic_system(builder)  # the generators restart from another seed in the context
+    register_noise_streams(system, 0, seed, 2, 0)
+    if with_yaw:
+        register_noise_streams(system, nreg, seed, 2, 2)
+    return ports
 
 
 class CameraMark(Diagram):

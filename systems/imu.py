@@ -25,7 +25,9 @@ from systems.comm import (
     add_symbolic_block,
     clip_expression,
     gaussian_noise_expressions,
+    last_symbolic_system,
     lcg_seeds,
+    register_noise_streams,
     round_expression,
 )
 
@@ -119,6 +121,9 @@ def _add_imu_group(builder: DiagramBuilder, plant: MultibodyPlant, mounts: Seque
     else:
         dig_in, dig_out = add_symbolic_block(builder, f"{name}_digitizer", inputs, build, per * len(mounts), period)
         extra_ports, system = [], None
+    noise_system = system if system is not None else last_symbolic_system(builder)
+    for k, (_, _, seed) in enumerate(mounts):  # the generators restart from another seed in the context
+        register_noise_streams(noise_system, k * per, seed, n_noise)
     result = []
     for k, (gyro, accel) in enumerate(sensors):
         builder.Connect(gyro.get_output_port(), dig_in[f"gyro{k}"])

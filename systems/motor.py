@@ -150,6 +150,22 @@ def servos_for_joints(params: ArmParameters, joint_names: Sequence[str]) -> list
     return [catalog[params.joints[JOINT_NAMES.index(name)].servo] for name in joint_names]
 
 
+def scaled_motor(servo: ServoParameters, constant_scale: float = 1.0, resistance_scale: float = 1.0) -> ServoParameters:
+    """``servo`` with Kt and Ke times ``constant_scale`` (k) and R times ``resistance_scale`` (r), the supply
+    voltage, gear ratio, rotor inertia and gearbox efficiency kept (a model error of the simulated motor).
+
+    The datasheet fields the constants derive from change accordingly: I_stall / r (R = V / I_stall),
+    w_nl / k (Ke = V / (N w_nl)) and tau_stall k / r (eta = tau_stall / (N Kt I_stall) unchanged); the back-EMF
+    damping eta N^2 Kt Ke / R becomes b_emf k^2 / r. The same object when both scales are 1."""
+    import dataclasses
+
+    if constant_scale == 1.0 and resistance_scale == 1.0:
+        return servo
+    return dataclasses.replace(servo, stall_current=servo.stall_current / resistance_scale,
+                               no_load_speed_rpm=servo.no_load_speed_rpm / constant_scale,
+                               stall_torque=servo.stall_torque * constant_scale / resistance_scale)
+
+
 def apply_back_emf_damping(
     plant: MultibodyPlant, joint_names: Sequence[str], servos: Sequence[ServoParameters], lift_effort_limit: bool = True
 ) -> None:
@@ -177,11 +193,13 @@ def apply_back_emf_damping(
 
 
 def add_motorized_plant_to_builder(builder: DiagramBuilder, params: ArmParameters, time_step: float = 1e-3,
-                                   sampled_output_ports: bool = True):
+                                   sampled_output_ports: bool = True, motor_scales: tuple[float, float] = (1.0, 1.0)):
     """``models.plant.add_plant_to_builder`` plus back-EMF damping on the joints: (handles, scene_graph, servos).
 
     ``sampled_output_ports`` False switches a discrete plant to live output ports (Drake's
     ``SetUseSampledOutputPorts``): outputs are then computed from the current state when read.
+    ``motor_scales`` = (k, r): the servos' motor constants and resistance scaled (``scaled_motor``); the damping
+    on the joints and the servos returned are the scaled ones.
     """
     from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
 
@@ -191,7 +209,7 @@ def add_motorized_plant_to_builder(builder: DiagramBuilder, params: ArmParameter
     plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=time_step)
     add_arm(plant, params)
     names = active_joint_names(params)
-    servos = servos_for_joints(params, names)
+    servos = [scaled_motor(s, *motor_scales) for s in servos_for_joints(params, names)]
     apply_back_emf_damping(plant, names, servos)
     if time_step > 0 and not sampled_output_ports:
         plant.SetUseSampledOutputPorts(False)

@@ -231,6 +231,16 @@ def test_a_run_leaves_a_folder_named_like_an_output_alone_and_says_why(tmp_path)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
 
 
+def test_a_folder_named_like_an_output_is_refused_before_the_simulation_runs(tmp_path):
+    """The plugin fails during the run; with OUT/log.csv/ in the way, the folder is named first, so nothing ran."""
+    (tmp_path / "fails.py").write_text(CALLBACK_PLUGIN)
+    (tmp_path / "s.yaml").write_text("controller: {plugin: fails.py, scheme: fails}\nduration_s: 0.2\n")
+    (tmp_path / "o" / "log.csv").mkdir(parents=True)
+    line = error_line(call_idse("simulate", "s.yaml", "--out", "o", *QUIET, cwd=tmp_path), "log.csv",
+                      "a folder that an earlier run did not write")
+    assert "KeyError" not in line and "fails.py" not in line
+
+
 def test_json_prints_json_only_on_stdout(tmp_path):
     result = call_idse("case-study", "--out", str(tmp_path / "o"), "--json", *QUIET, "--set", "duration_s=0.1")
     assert result.returncode == 0, result.stderr

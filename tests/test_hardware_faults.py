@@ -245,7 +245,9 @@ def test_current_guard_stops_the_run_when_a_current_passes_its_share_of_stall(tm
     try:
         code, _, err = finish(start_run(emu, tmp_path, duration=3.0,
                                         overrides=[f"hardware.current_limit_fraction={fraction}",
-                                                   "hardware.current_limit_periods=2"]))
+                                                   "hardware.current_limit_periods=2",
+                                                   # the line in 6 s, not 15: currents well above 5 % of stall
+                                                   "trajectory.duration_s=6"]))
     finally:
         emu.stop()
     assert code == 1, err
@@ -255,7 +257,11 @@ def test_current_guard_stops_the_run_when_a_current_passes_its_share_of_stall(tm
     stall = {"joint1": 5.2, "joint3": 4.1}  # MX-106T, MX-64T at 12 V (e-manual)
     assert len(log) > 5
     # Two cycles in a row above the limit (hardware.current_limit_periods), on one joint, end the log.
-    over = {j: np.abs(log[f"current_{j}"]) > fraction * i_stall for j, i_stall in stall.items()}
+    # The guard counts the cycles whose status arrived; a cycle without one logs the held values and counts nothing.
+    timing = np.genfromtxt(tmp_path / "timing.csv", delimiter=",", names=True)
+    valid = {round(t / PERIOD) for t, ok in zip(timing["t"], timing["valid"]) if ok and t >= 0}
+    read = np.array([round(t / PERIOD) in valid for t in log.t])
+    over = {j: np.abs(log[f"current_{j}"])[read] > fraction * i_stall for j, i_stall in stall.items()}
     assert any(np.all(o[-2:]) for o in over.values())
     for o in over.values():
         runs = np.convolve(o[:-1].astype(int), np.ones(2, dtype=int), mode="valid")

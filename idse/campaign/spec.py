@@ -13,7 +13,9 @@ A campaign file (YAML, loaded with pydrake's ``yaml_load_typed``)::
 
 Every combination of factor levels (and of ``schemes``, when given) runs ``trials_per_level`` times; trial k has
 its own seed (from ``seed`` and k), which drives the disturbance realizations (``disturbances.seed``) and, with
-``vary_sensor_noise_seed``, the sensor noise (``seed``, which rebuilds the diagram per trial).
+``vary_sensor_noise_seed``, the sensor noise (``seed``: the noise generators restart from it in the context, no
+rebuild). A factor on ``controller.kp_scale`` / ``ki_scale`` / ``kd_scale`` turns on
+``controller.gains_in_context``: the firmware_pid scheme's P/I/D registers then vary per trial in the context.
 """
 
 import dataclasses
@@ -36,11 +38,29 @@ METRIC_PREFIXES = ("tracking_", "power_", "energy_", "chattering_power", "contro
 MAX_TRIALS = 100_000
 
 CONTEXT_FIELDS = {
+    "": ("seed",),
     "disturbances": ("base_force_n", "base_torque_nm", "pulse_start_s", "pulse_duration_s", "pulse_interval_s",
                      "joint_torque_noise_nm", "seed"),
     "model_errors": ("mass_scale", "inertia_scale"),
 }
-"""Scenario fields a built diagram takes through its context: trials differing only in them share one build."""
+"""Scenario fields a built diagram takes through its context: trials differing only in them share one build
+(``""``: top-level fields; ``seed`` restarts the sensor-noise generators, ``systems.comm.reseed_noise``)."""
+GAIN_FIELDS = ("kp_scale", "ki_scale", "kd_scale")
+"""``controller`` fields that are context fields when ``controller.gains_in_context`` holds (firmware_pid)."""
+
+
+def context_fields(scenario) -> dict[str, tuple]:
+    """``CONTEXT_FIELDS`` plus the gain scales when this scenario takes them through the context."""
+    from diagrams.run import gains_through_context
+
+    if gains_through_context(scenario):
+        return {**CONTEXT_FIELDS, "controller": GAIN_FIELDS}
+    return CONTEXT_FIELDS
+
+
+def context_prefixes(fields: dict[str, tuple]) -> tuple[str, ...]:
+    """The ``key=`` override prefixes of ``fields``."""
+    return tuple(f"{group}.{name}=" if group else f"{name}=" for group, names in fields.items() for name in names)
 
 
 @dataclass
@@ -64,7 +84,7 @@ class CampaignSpec:
     trials_per_level: int = checked(5, integer(1, 100000))
     seed: int = checked(0, integer(0))
     vary_sensor_noise_seed: bool = False
-    """Also give each trial its own sensor-noise seed (the diagram is then rebuilt for every trial)."""
+    """Also give each trial its own sensor-noise seed (set in the context: the build is shared)."""
     metrics: list[str] = checked(each(text(200, allow_empty=False)), length(1, 100),
                                  default_factory=lambda: list(DEFAULT_METRICS))
     """Metrics tabulated, plotted and (with two schemes) compared."""
@@ -139,6 +159,7 @@ def expand_trials(spec: CampaignSpec, scenario_path: Path | None) -> list[dict]:
     grids = [[(f.path, _value(f.path, v)) for v in f.levels] for f in spec.factors]
     schemes = spec.schemes or [""]
     touches_disturbances = any(f.path.startswith("disturbances.") for f in spec.factors)
+    touches_gains = any(f.path in {f"controller.{g}" for g in GAIN_FIELDS} for f in spec.factors)
     trials = []
     index = 0
     for scheme in schemes:
@@ -150,6 +171,8 @@ def expand_trials(spec: CampaignSpec, scenario_path: Path | None) -> list[dict]:
                     overrides.append(f"controller.scheme={scheme}")
                 if touches_disturbances:
                     overrides.append("disturbances.enabled=true")
+                if touches_gains:
+                    overrides.append("controller.gains_in_context=true")
                 overrides.append(f"disturbances.seed={seed}")
                 if spec.vary_sensor_noise_seed:
                     overrides.append(f"seed={seed}")

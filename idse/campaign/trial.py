@@ -1,8 +1,9 @@
 """One campaign trial, run in whatever process gets it (the campaign's own, a pool worker, a Dask worker).
 
 Cost per trial: the closed loop is built (planned, tuned, assembled) once per *structurally distinct* scenario
-and kept in a per-process cache; trials that differ only in context fields (``spec.CONTEXT_FIELDS``: disturbance
-amplitudes, timing and seeds, mass and inertia scales) reuse it with a fresh Simulator and context, so a trial
+and kept in a per-process cache; trials that differ only in context fields (``spec.context_fields``: disturbance
+amplitudes, timing and seeds, mass and inertia scales, the sensor-noise seed, and with
+``controller.gains_in_context`` the gain scales) reuse it with a fresh Simulator and context, so a trial
 costs its ``AdvanceTo`` plus reading the log back.
 """
 
@@ -30,10 +31,13 @@ def trial_scenario(trial: dict) -> Scenario:
 def structure_key(scenario: Scenario) -> str:
     """The scenario with its context fields set to fixed values: equal keys share one built diagram."""
     from diagrams.scenario import scenario_yaml
-    from idse.campaign.spec import CONTEXT_FIELDS
+    from idse.campaign.spec import context_fields
 
     s = dataclasses.replace(scenario)
-    for group, names in CONTEXT_FIELDS.items():
+    for group, names in context_fields(scenario).items():
+        if not group:
+            s = dataclasses.replace(s, **{n: type(getattr(s, n))(0) for n in names})
+            continue
         setattr(s, group, dataclasses.replace(getattr(s, group), **{n: type(getattr(getattr(s, group), n))(0)
                                                                    for n in names}))
     return scenario_yaml(s)
@@ -47,9 +51,9 @@ def _trial_structure_key(trial: dict, scenario: Scenario) -> str:
     overrides other than context fields (dumping the scenario costs tens of milliseconds per trial)."""
     import os
 
-    from idse.campaign.spec import CONTEXT_FIELDS
+    from idse.campaign.spec import context_fields, context_prefixes
 
-    context = tuple(f"{group}.{name}=" for group, names in CONTEXT_FIELDS.items() for name in names)
+    context = context_prefixes(context_fields(scenario))
     path = trial["scenario_path"]
     stamp = os.stat(path).st_mtime_ns if path else 0
     memo = (path, stamp, tuple(o for o in trial["overrides"] if not o.startswith(context)))
@@ -82,9 +86,14 @@ def built_run(scenario: Scenario, key: str | None = None):
 def prebuild(trials: list[dict]) -> int:
     """Build (into this process's cache) the closed loop of each distinct structure among ``trials``, up to
     ``CACHE_SIZE``, so that forked workers inherit them; returns how many were built."""
+    from idse.campaign.spec import CONTEXT_FIELDS, GAIN_FIELDS, context_prefixes
+
+    plain = context_prefixes(CONTEXT_FIELDS)
+    gains = context_prefixes({**CONTEXT_FIELDS, "controller": GAIN_FIELDS})
     seen, built = set(), 0
     for trial in trials:
-        key = tuple(o for o in trial["overrides"] if not o.startswith("disturbances."))
+        skip = gains if "controller.gains_in_context=true" in trial["overrides"] else plain
+        key = tuple(o for o in trial["overrides"] if not o.startswith(skip))
         if key in seen:
             continue
         seen.add(key)
