@@ -7,7 +7,7 @@
 - ``apply_model_errors``: mass and rotational inertia of every moving body as plant parameters in the context.
 - ``scaled_lengths``: link lengths of the simulated arm (structural: the model is rebuilt).
 - ``apply_context_variations`` also restarts the sensor-noise generators from the scenario's ``seed``
-  (``systems.comm.reseed_noise``) and, with ``controller.gains_in_context``, sets the servos' P/I/D registers.
+  (``systems.noise.reseed_noise``) and, with ``controller.gains_in_context``, sets the servos' P/I/D registers.
 Motor-constant errors (``systems.motor.scaled_motor``) are structural: the constants are in the servo block.
 """
 
@@ -111,11 +111,10 @@ def scaled_lengths(params: ArmParameters, scale: float) -> ArmParameters:
     return dataclasses.replace(params, links=links)
 
 
-def firmware_register_values(run) -> np.ndarray:
-    """The servos' ``firmware_registers`` input for ``run.scenario``: P, I, D registers of the scaled gains (as
-    the firmware_pid scheme computes them at build), the default torque limit, position mode."""
+def firmware_registers_for(run) -> list:
+    """The servos' registers for ``run.scenario``: P, I, D registers of the scaled gains (as the firmware_pid
+    scheme computes them at build), the other registers at their defaults."""
     from diagrams.run import scaled_gains
-    from diagrams.sim_station import register_values
     from models.parameters import ServoRegisters
     from systems.controllers import firmware_registers_from_si
     from systems.motor import servos_for_joints
@@ -125,13 +124,13 @@ def firmware_register_values(run) -> np.ndarray:
     volts = [s.supply_voltage for s in servos_for_joints(run.params, joints)]
     regs, _, _ = firmware_registers_from_si([gains[j]["Kp"] for j in joints], [gains[j]["Ki"] for j in joints],
                                             [gains[j]["Kd"] for j in joints], volts)
-    return register_values([ServoRegisters(p_gain=int(p), i_gain=int(i), d_gain=int(d)) for p, i, d in regs])
+    return [ServoRegisters(p_gain=int(p), i_gain=int(i), d_gain=int(d)) for p, i, d in regs]
 
 
 def apply_context_variations(run, root_context) -> None:
     """The scenario's model errors, disturbances, sensor-noise seed and (``controller.gains_in_context``) firmware
     gains written into a fresh root context of ``run``."""
-    from systems.comm import reseed_noise
+    from systems.noise import reseed_noise
 
     scenario = run.scenario
     plant = run.station.plant
@@ -143,7 +142,9 @@ def apply_context_variations(run, root_context) -> None:
     source = getattr(run.station, "register_source", None)
     if source is not None:
         ctx = source.GetMyMutableContextFromRoot(root_context)
-        values = firmware_register_values(run)
-        source.get_mutable_source_value(ctx).SetFromVector(values)
+        from systems.servo import firmware_gain_values
+
+        registers = firmware_registers_for(run)
+        source.get_mutable_source_value(ctx).SetFromVector(firmware_gain_values(registers))
         # What the servos now carry (a cached build serves many scenarios, as ``run.scenario`` does).
-        run.controller.firmware_registers = values.reshape(-1, 5)[:, :3].astype(int)
+        run.controller.firmware_registers = np.array([[r.p_gain, r.i_gain, r.d_gain] for r in registers])

@@ -25,7 +25,7 @@ from models.parameters import ArmParameters, ServoRegisters
 from models.plant import ArmHandles
 from systems.comm import add_sample_and_hold
 from systems.motor import add_dc_motors, add_motorized_plant_to_builder, joint_state_selector
-from systems.servo import TORQUE_MODE, add_servos
+from systems.servo import TORQUE_MODE, add_servos, firmware_gain_values
 
 COMMAND_MODES = ("voltage", "position", "current")
 
@@ -51,7 +51,7 @@ class SimStation:
     """[mark x, mark y, yaw, marks found] as the camera publishes them, one row per frame (found: 2 both marks,
     1 the first only, 0 none; always 2 for the measurement model)."""
     register_source: object | None = None
-    """With ``controller.gains_in_context``: the ``ConstantVectorSource`` of the servos' firmware registers."""
+    """With ``controller.gains_in_context``: the ``ConstantVectorSource`` of the servos' firmware gains."""
 
     @property
     def plant(self):
@@ -109,7 +109,7 @@ def add_sim_station(builder: DiagramBuilder, ports: PortSet, scenario: Scenario,
         modes = TORQUE_MODE if command_mode == "current" else "position"
         by_input = command_mode == "position" and scenario.controller.gains_in_context
         actuator = add_servos(builder, handles, servos, registers=_registers(firmware_registers, n), modes=modes,
-                              with_registers=False, register_inputs=by_input)
+                              with_registers=False, register_inputs="gains" if by_input else False)
         target = actuator.input("goal_current" if command_mode == "current" else "goal_position")
         if by_input:
             register_source = add_register_source(builder, actuator, _registers(firmware_registers, n))
@@ -148,20 +148,13 @@ def add_sim_station(builder: DiagramBuilder, ports: PortSet, scenario: Scenario,
     return station
 
 
-def register_values(registers: list[ServoRegisters]) -> np.ndarray:
-    """The servo block's ``firmware_registers`` input: [P, I, D, torque limit, torque mode = 0] per servo."""
-    return np.array([[r.p_gain, r.i_gain, r.d_gain, r.torque_limit, 0] for r in registers], dtype=float).ravel()
-
-
 def add_register_source(builder: DiagramBuilder, actuator, registers: list[ServoRegisters]):
-    """A ``ConstantVectorSource`` feeding the servos' ``firmware_registers`` input (its value is a parameter in
-    the context: ``source.get_mutable_source_value(context)``), and a zero ``goal_current``."""
+    """A ``ConstantVectorSource`` feeding the servos' ``firmware_gains`` input (``systems.servo.
+    firmware_gain_values``; its value is a parameter in the context: ``source.get_mutable_source_value``)."""
     from pydrake.systems.primitives import ConstantVectorSource
 
-    source = builder.AddNamedSystem("firmware_registers", ConstantVectorSource(register_values(registers)))
-    builder.Connect(source.get_output_port(), actuator.input("firmware_registers"))
-    zero = builder.AddNamedSystem("goal_current_unused", ConstantVectorSource(np.zeros(len(registers))))
-    builder.Connect(zero.get_output_port(), actuator.input("goal_current"))
+    source = builder.AddNamedSystem("firmware_gains", ConstantVectorSource(firmware_gain_values(registers)))
+    builder.Connect(source.get_output_port(), actuator.input("firmware_gains"))
     return source
 
 

@@ -20,11 +20,10 @@ from systems.comm import (
     export_ports,
     gaussian_noise_expressions,
     keep_outputs,
-    last_symbolic_system,
     lcg_seeds,
-    register_noise_streams,
     round_expression,
 )
+from systems.noise import last_symbolic_system, register_noise_streams
 
 
 def base_mark_offsets(params: ArmParameters) -> dict[str, np.ndarray]:

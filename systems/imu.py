@@ -25,11 +25,10 @@ from systems.comm import (
     add_symbolic_block,
     clip_expression,
     gaussian_noise_expressions,
-    last_symbolic_system,
     lcg_seeds,
-    register_noise_streams,
     round_expression,
 )
+from systems.noise import last_symbolic_system, register_noise_streams
 
 RAW_LIMIT = 32767.0
 """MPU-6000 16-bit two's-complement output; a sample at +-32767 (or -32768) is flagged saturated."""

@@ -98,19 +98,28 @@ class _FirmwareSpec:
         self.period = next(iter(periods))
         self.servos, self.registers, self.modes, self.goal_units = list(servos), regs, mode_list, goal_units
         self.torque = [m == TORQUE_MODE for m in mode_list]
-        self.register_inputs = register_inputs
-        if register_inputs:  # both goals, and [P, I, D, torque limit, torque mode] of each servo as an input
+        if register_inputs not in (False, True, "gains"):
+            raise IdseError(f"register_inputs: must be False, True or 'gains', got {register_inputs!r}")
+        self.register_inputs = register_inputs is True
+        self.gain_inputs = register_inputs == "gains"
+        self.mode_inputs = self.register_inputs
+        if self.mode_inputs:  # both goals, and [P, I, D, torque limit, torque mode] of each servo as an input
             self.inputs = [("goal_position", n), ("goal_current", n)]
         else:
             self.inputs = ([("goal_position", n)] if not all(self.torque) else []) + \
                           ([("goal_current", n)] if any(self.torque) else [])
         self.state_spec = ("joint_state", 2 * n) if state_select is None else ("joint_state", *state_select)
         self.inputs.append(self.state_spec)
-        if register_inputs:
+        if self.register_inputs:
             self.inputs.append(("firmware_registers", 5 * n))
+        elif self.gain_inputs:
+            self.inputs.append(("firmware_gains", 5 * n))
 
     def _settings(self, u, k: int, reg):
         """(Kp, Ki, Kd, torque limit) of servo k: constants, or expressions of the ``firmware_registers`` input."""
+        if self.gain_inputs:
+            g = u["firmware_gains"]
+            return g[5 * k], g[5 * k + 1], g[5 * k + 2], g[5 * k + 3]
         if not self.register_inputs:
             return (*gains_from_registers(reg.p_gain, reg.i_gain, reg.d_gain), float(reg.torque_limit))
         r = u["firmware_registers"]
@@ -131,7 +140,10 @@ class _FirmwareSpec:
         g = u["goal_position"][k]
         goal = counts_expression(g if self.goal_units == "counts" else ENCODER_CENTER_COUNT + g * _COUNTS_PER_RAD)
         e = goal - counts
-        if self.register_inputs:
+        if self.gain_inputs:  # the input carries the integral bound lim / Ki (0 when Ki = 0: no integral)
+            bound = u["firmware_gains"][5 * k + 4]
+            integ = clip_expression(x[k] + e * dt, -bound, bound)
+        elif self.register_inputs:
             ki_safe = smax(ki, 1e-9)
             integ = if_then_else(ki > 0, clip_expression(x[k] + e * dt, -lim / ki_safe, lim / ki_safe), 0.0)
         else:
@@ -146,7 +158,7 @@ class _FirmwareSpec:
         dyn: list = [None] * (3 * n)
         for k, (servo, reg) in enumerate(zip(self.servos, self.registers)):
             kp, ki, kd, lim = self._settings(u, k, reg)
-            if self.register_inputs:  # the torque control mode register selects the loop at run time
+            if self.mode_inputs:  # the torque control mode register selects the loop at run time
                 torque_on = u["firmware_registers"][5 * k + 4] > 0.5
                 tq = self._torque_step(u, x, k, servo, w, smin(lim, 1023.0))
                 pos = self._position_step(u, x, k, servo, kp, ki, kd, lim)
@@ -157,6 +169,17 @@ class _FirmwareSpec:
                 row = self._position_step(u, x, k, servo, kp, ki, kd, lim)
             dyn[k], dyn[n + k], dyn[2 * n + k] = row
         return dyn
+
+
+def firmware_gain_values(registers: Sequence[ServoRegisters]) -> np.ndarray:
+    """The ``firmware_gains`` input (``register_inputs="gains"``) of servos carrying ``registers``: per servo
+    [Kp, Ki, Kd, PWM limit, integral bound], the same numbers the constant-register block computes."""
+    rows = []
+    for reg in registers:
+        kp, ki, kd = gains_from_registers(reg.p_gain, reg.i_gain, reg.d_gain)
+        lim = float(reg.torque_limit)
+        rows.append([kp, ki, kd, lim, lim / ki if ki > 0 else 0.0])
+    return np.array(rows, dtype=float).ravel()
 
 
 class ServoFirmware(Diagram):
@@ -259,7 +282,7 @@ def add_servo_leaves(
     joint_state_source=None,
     state_select=None,
     with_registers: bool = True,
-    register_inputs: bool = False,
+    register_inputs: bool | str = False,
 ) -> BlockPorts:
     """Add the ``Servos`` leaves flat into ``builder`` (arguments as ``Servos``); returns its ports.
 
@@ -270,6 +293,11 @@ def add_servo_leaves(
     ``register_inputs`` True adds an input ``firmware_registers`` (5n: P, I, D gain, torque limit and torque
     control mode registers of each servo, raw) that replaces those fields of ``registers`` and ``modes``, so they
     can change between steps (the emulator); both goal inputs are then present.
+    ``"gains"``: an input ``firmware_gains`` instead (5n: Kp, Ki, Kd in firmware units as
+    ``models.control_table.gains_from_registers`` gives them, the PWM limit (torque limit register) and the
+    integral bound limit / Ki, 0 when Ki = 0; ``firmware_gain_values``); ``modes`` stay fixed and the goal inputs
+    are as without register inputs (no run-time mode switch to evaluate: a campaign varying gains through the
+    context).
     """
     spec = _FirmwareSpec(servos, registers, modes, goal_units, state_select, register_inputs)
     n = spec.n

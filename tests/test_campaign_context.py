@@ -91,8 +91,7 @@ def test_a_trial_with_other_firmware_gain_scales_reuses_the_build_and_equals_fre
     assert not np.array_equal(nominal[1], reused[1])  # the gains act
 
 
-def test_the_registers_set_in_the_context_are_those_of_the_scaled_si_gains():
-    from diagrams.disturbances import firmware_register_values
+def test_the_gains_set_in_the_context_are_those_of_the_registers_of_the_scaled_si_gains():
     from models.control_table import registers_from_gains, si_gain_to_firmware
 
     _via_cache("controller.gains_in_context=true")  # the build, at scale 1
@@ -101,14 +100,15 @@ def test_the_registers_set_in_the_context_are_those_of_the_scaled_si_gains():
     initialize(run)
     source = run.station.register_source
     values = source.get_source_value(source.GetMyContextFromRoot(run.simulator.get_context())).value()
-    np.testing.assert_array_equal(values, firmware_register_values(run))
     values = values.reshape(-1, 5)
     for k, (row, (kp, ki, kd)) in enumerate(zip(values, [(72.5, 5.8, 2.5), (56.9, 4.5, 2.2)], strict=True)):
-        want = [min(254, max(0, round(r))) for r in registers_from_gains(
-            *(si_gain_to_firmware(g, 12.0) for g in (2.0 * kp, ki, kd)))]
-        assert list(row[:3]) == want
-        assert row[4] == 0.0  # position mode
-        assert list(run.controller.firmware_registers[k]) == want  # what the run reports it carries
+        p, i, d = (min(254, max(0, round(r))) for r in registers_from_gains(
+            *(si_gain_to_firmware(g, 12.0) for g in (2.0 * kp, ki, kd))))
+        # The firmware's gains of those registers (ROBOTIS e-manual: Kp = P/8, Ki = I 1000/2048, Kd = D 4/1000),
+        # the PWM limit (torque limit register 1023) and the integral bound limit / Ki.
+        np.testing.assert_allclose(row, [p / 8, i * 1000 / 2048, d * 4 / 1000, 1023, 1023 / (i * 1000 / 2048)],
+                                   rtol=1e-15)
+        assert list(run.controller.firmware_registers[k]) == [p, i, d]  # what the run reports it carries
 
 
 def test_gain_scale_factors_turn_on_context_gains_and_share_one_structure(tmp_path):

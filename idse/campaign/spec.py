@@ -44,7 +44,7 @@ CONTEXT_FIELDS = {
     "model_errors": ("mass_scale", "inertia_scale"),
 }
 """Scenario fields a built diagram takes through its context: trials differing only in them share one build
-(``""``: top-level fields; ``seed`` restarts the sensor-noise generators, ``systems.comm.reseed_noise``)."""
+(``""``: top-level fields; ``seed`` restarts the sensor-noise generators, ``systems.noise.reseed_noise``)."""
 GAIN_FIELDS = ("kp_scale", "ki_scale", "kd_scale")
 """``controller`` fields that are context fields when ``controller.gains_in_context`` holds (firmware_pid)."""
 
