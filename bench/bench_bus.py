@@ -22,7 +22,7 @@ import serial
 from hardware_interface import protocol as P
 from hardware_interface.dynamixel_bus import DynamixelBus
 from hardware_interface.errors import BusTimeout
-from models.control_table import REGISTERS, RETURN_DELAY_S_PER_UNIT
+from models.control_table import ENCODER_CENTER_COUNT, REGISTERS, RETURN_DELAY_S_PER_UNIT
 
 REPO = Path(__file__).resolve().parents[1]
 IDS = list(range(1, 7))
@@ -37,7 +37,8 @@ READ_SETS = {
 
 def packets(names: list[str]) -> tuple[bytes, bytes, int, int]:
     """(sync write, bulk read, bytes of the six status packets, block length) of one cycle."""
-    sync = P.sync_write_packet(30, 2, {i: P.le_bytes(2048, 2) for i in IDS})
+    goal = REGISTERS["goal_position"]
+    sync = P.sync_write_packet(goal.address, goal.size, {i: P.le_bytes(ENCODER_CENTER_COUNT, goal.size) for i in IDS})
     regs = [REGISTERS[n] for n in names]
     start = min(r.address for r in regs)
     length = max(r.address + r.size for r in regs) - start

@@ -23,6 +23,7 @@ from diagrams.hardware_station import HardwareStation, make_hardware_station
 from diagrams.run import Run, gains_for, plan_for, run_log
 from diagrams.scenario import Scenario
 from diagrams.sim_station import SimStation, make_sim_station
+from hardware_interface.camera_system import base_pose_from_mark
 from hardware_interface.safety import HardwareSettings
 from models.configurations import load_parameters
 from models.parameters import ArmParameters
@@ -146,13 +147,13 @@ class RowRecorder:
 
     def record(self, root) -> None:
         bus = self.run.station.bus_system
-        status = bus.status(bus.GetMyContextFromRoot(root))
+        ctx = bus.GetMyContextFromRoot(root)
+        status = bus.status(ctx)
         t, cycles = status["stamp"], int(status["cycles"])
         if cycles <= self.cycles or t < self.next_t - 1e-9:
             return
         self.cycles = cycles
         self.next_t = t + self.period
-        ctx = bus.GetMyContextFromRoot(root)
         q = bus.GetOutputPort("arm.position_measured").Eval(ctx)
         qd = bus.GetOutputPort("arm.velocity_estimated").Eval(ctx)
         m = bus.last_measurement
@@ -163,8 +164,6 @@ class RowRecorder:
         yaw = camera.GetOutputPort("base.yaw_measured").Eval(cctx)[0] if camera.HasOutputPort(
             "base.yaw_measured") else math.nan
         if camera.GetOutputPort("base.measured").Eval(cctx)[0] == 1.0:
-            from hardware_interface.camera_system import base_pose_from_mark
-
             base = base_pose_from_mark(mark, yaw, self._mark_offset)
         else:
             base = np.full(3, np.nan)

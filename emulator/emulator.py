@@ -22,12 +22,14 @@ from emulator.physics import ArmPhysics, FirmwareSettings, locked_present
 from emulator.serial_server import BusServer, Pty
 from emulator.servo_bank import EmulatedServo, ServoBank, initial_table
 from hardware_interface.imu_link import encode_frame
+from hardware_interface.imu_system import IMU_MOUNTS
 from models.configurations import active_joint_names
 from models.control_table import register_from_baud
 from models.parameters import JOINT_NAMES, ArmParameters, servo_catalog, servo_ids
 
-IMU_IDS = {"imu_base": 1, "imu_ee": 2}
-"""IMU id in the frames: 1 on the base, 2 at the end effector."""
+IMU_IDS = {mount: imu_id for imu_id, mount in IMU_MOUNTS.items()}
+"""IMU id in the frames by mount (``hardware_interface.imu_system.IMU_MOUNTS``): 1 on the base, 2 at the end
+effector."""
 STEP_S = 0.002
 """Wall-clock period of the simulation thread's loop."""
 SWITCH_INTERVAL_S = 0.0002

@@ -22,8 +22,9 @@ from pydrake.systems.framework import DiagramBuilder
 
 from models.configurations import active_joint_names
 from models.control_table import (
+    CURRENT_CENTER,
     VOLTAGE_V_PER_UNIT,
-    rad_to_counts,
+    quantize_position,
 )
 from models.parameters import ArmParameters, ServoRegisters
 from systems.imu import add_imus
@@ -71,7 +72,7 @@ class ArmPhysics:
         q0 = np.array([start.get(j, 0.0) for j in self.joints])
         plant_ctx = self.plant.GetMyMutableContextFromRoot(self.context)
         self.plant.SetPositions(plant_ctx, self.handles.positions(np.asarray(scenario.trajectory.start_base), q0))
-        self.goal_counts = np.clip(np.rint(rad_to_counts(q0)), 0, 4095)
+        self.goal_counts = quantize_position(q0)
         self._fix_goals()
         self.simulator.Initialize()
         self._stale = True
@@ -190,8 +191,8 @@ def locked_present(params: ArmParameters, joint: str) -> dict[str, int]:
 
     angle = locked_angle(params, joint) or 0.0
     servo = servos_for_joints(params, [joint])[0]
-    return {"present_position_raw": int(np.clip(np.rint(rad_to_counts(angle)), 0, 4095)),
-            "present_speed_raw": 0, "present_load_raw": 0, "present_current_raw": 2048,
+    return {"present_position_raw": int(quantize_position(angle)),
+            "present_speed_raw": 0, "present_load_raw": 0, "present_current_raw": CURRENT_CENTER,
             "present_voltage_raw": int(round(servo.supply_voltage / VOLTAGE_V_PER_UNIT))}
 
 

@@ -144,7 +144,6 @@ class ServoBank:
                 self.refresh([pid])  # the present_* registers as of the simulation's last step
             elif inst == P.BULK_READ:
                 self.refresh([params[k] for k in range(2, len(params), 3)])
-            if inst == P.BULK_READ:
                 return self._bulk_read(params)
             if pid == P.BROADCAST_ID:
                 targets = list(self.servos.values())

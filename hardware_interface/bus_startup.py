@@ -104,9 +104,8 @@ def configure_registers(bus, layout: ServoLayout, command_mode: str, firmware_re
 def return_delay_s(bus, layout: ServoLayout) -> float:
     """s, the powered servos' return delays summed (``return_delay_time``, 2 us per unit, e-manual): how much
     later than its wire time a BULK_READ's last status packet may come."""
-    unit = 2e-6
     with patient(bus):
-        return unit * sum(bus.read(sid, "return_delay_time") for sid in layout.powered)
+        return ct.RETURN_DELAY_S_PER_UNIT * sum(bus.read(sid, "return_delay_time") for sid in layout.powered)
 
 
 def read_measurement(bus, layout: ServoLayout) -> Measurement:
@@ -122,7 +121,7 @@ def check_start_pose(m: Measurement, layout: ServoLayout, q_start: np.ndarray, t
                         f"(hardware.start_tolerance_deg is {tolerance_deg}); move it there first")
 
 
-def torque_on(bus, layout: ServoLayout, m: Measurement, command_mode: str) -> None:
+def torque_on(bus, layout: ServoLayout, m: Measurement) -> None:
     """Goals at the present pose (held joints at their locked angle), then torque on the powered servos."""
     goals = dict(zip(layout.ids, (int(v) for v in position_command_raw(m.q))))
     goals.update({sid: int(position_command_raw([a])[0]) for sid, a in layout.held.items()})
@@ -155,5 +154,5 @@ def start_servos(bus, layout: ServoLayout, command_mode: str, firmware_registers
             return m, written
         if not math.isinf(tolerance_deg):
             check_start_pose(m, layout, q_start, tolerance_deg)
-        torque_on(bus, layout, m, command_mode)
+        torque_on(bus, layout, m)
     return m, written

@@ -20,6 +20,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
 
+from hardware_interface.errors import BusTimeout, ChecksumError, PortGone, ServoError
+from hardware_interface.protocol import status_length, wire_time_s
 from hardware_interface.safety import Guards, HardwareSettings, Trip, Watchdog
 from models import control_table as ct
 from models.configurations import locked_angle
@@ -92,7 +94,7 @@ def servo_layout(params: ArmParameters, joint_names: list[str]) -> ServoLayout:
 
 def position_command_raw(q: np.ndarray) -> np.ndarray:
     """Goal positions in rad to goal_position registers (rounded, clipped to 0..4095)."""
-    return np.clip(np.rint(ct.rad_to_counts(np.asarray(q, dtype=float))), 0, ct.ENCODER_COUNTS_PER_REV - 1)
+    return ct.quantize_position(np.asarray(q, dtype=float))
 
 
 def current_command_raw(i: np.ndarray) -> list[int]:
@@ -136,6 +138,14 @@ def read_request(layout: ServoLayout, current: bool = True) -> dict[int, list[st
                                      else []) for sid in layout.powered}
 
 
+def read_wire_time_s(request: dict[int, list[str]], baud: float) -> float:
+    """s on the wire of the status packets answering the BULK_READ ``request`` (one contiguous block per servo)."""
+    status_bytes = sum(status_length(max(ct.register(n).address + ct.register(n).size for n in names)
+                                     - min(ct.register(n).address for n in names))
+                       for names in request.values())
+    return wire_time_s(status_bytes, baud)
+
+
 class ServoBusSystem(LeafSystem):
     """Input ``arm.command`` (rad or A per active joint); outputs ``arm.position_measured``,
     ``arm.velocity_estimated``, ``arm.current_measured`` and ``bus.status`` (``AUX_FIELDS``), all from state."""
@@ -170,6 +180,8 @@ class ServoBusSystem(LeafSystem):
         self.last_measurement: Measurement | None = None
         self.held_goal = {sid: int(position_command_raw([a])[0]) for sid, a in layout.held.items()}
         self._request = read_request(layout, settings.read_current)
+        self._read_wire_s = read_wire_time_s(self._request, getattr(bus, "baud", 1_000_000))
+        """s on the wire of the status packets one BULK_READ of ``_request`` returns (fixed: computed once)."""
         self._wall0: float | None = None
         self._last_valid_wall = 0.0
         self._last_start: float | None = None
@@ -203,6 +215,10 @@ class ServoBusSystem(LeafSystem):
         """Torque off on every servo now (best effort, never raises); for other systems' trips (the IMU's). No
         command is sent after it."""
         self.halted = True
+        self._torque_off()
+
+    def _torque_off(self) -> None:
+        """Torque off on every servo (best effort, never raises); ``torque_off_wall`` records when."""
         try:
             self.bus.torque_off_all(self.layout.all_ids)
         finally:
@@ -234,14 +250,8 @@ class ServoBusSystem(LeafSystem):
         """s a BULK_READ attempt waits beyond its status packets' wire time: the cycle's budget left after
         ``elapsed_s`` shared among the attempts (``retries`` + 1), less their wire time, but never less than
         ``bus_timeout_s`` plus the servos' return delays."""
-        from hardware_interface.protocol import status_length, wire_time_s
-
-        status_bytes = sum(status_length(max(ct.register(n).address + ct.register(n).size for n in names)
-                                         - min(ct.register(n).address for n in names))
-                           for names in self._request.values())
-        wire = wire_time_s(status_bytes, getattr(self.bus, "baud", 1_000_000))
         attempts = self.settings.retries + 1
-        share = (self.settings.cycle_budget * self.period_s - elapsed_s) / attempts - wire
+        share = (self.settings.cycle_budget * self.period_s - elapsed_s) / attempts - self._read_wire_s
         return max(self.settings.bus_timeout_s + self.return_delay_s, share)
 
     def _bulk_read(self, start: float) -> dict:
@@ -249,8 +259,6 @@ class ServoBusSystem(LeafSystem):
         cycle's budget (``cycle_budget`` of the period, judged by the failed attempt's duration): a cycle never
         overruns its period by waiting out timeouts, so a silent bus costs one period per cycle and the watchdog's
         count of cycles is a bound in wall-clock time (see ``HardwareSettings.watchdog_periods``)."""
-        from hardware_interface.errors import BusTimeout, ChecksumError
-
         bus, port = self.bus, getattr(self.bus, "port", None)
         saved = bus.retries, getattr(port, "timeout_ms", None)
         bus.retries = 0
@@ -281,15 +289,10 @@ class ServoBusSystem(LeafSystem):
     def _stop(self, trip: Trip) -> EventStatus:
         """Torque off on every servo now (best effort, never raises), then end the simulation."""
         self.trip, self.trip_wall = trip, time.monotonic()
-        try:
-            self.bus.torque_off_all(self.layout.all_ids)
-        finally:
-            self.torque_off_wall = time.monotonic()
+        self._torque_off()
         return EventStatus.ReachedTermination(self, f"{trip.kind}: {trip.detail}")
 
     def _cycle(self, context, discrete_state):
-        from hardware_interface.errors import BusTimeout, ChecksumError, PortGone, ServoError
-
         if self.trip is not None:  # stopped already (the simulator was advanced again)
             return EventStatus.ReachedTermination(self, f"{self.trip.kind}: {self.trip.detail}")
         if self.halted:  # another system's trip switched torque off

@@ -20,6 +20,8 @@ import time
 import numpy as np
 from pydrake.systems.framework import LeafSystem
 
+from systems.camera import base_position_from_mark
+
 BASE_OUTPUT_SIZES: dict[str, int] = {"base.mark_position": 2, "base.yaw_measured": 1}
 """Sizes of the base measurements a station may export (``diagrams.ports`` names which it does)."""
 STALE_S = 0.2
@@ -66,9 +68,7 @@ class CameraBaseSystem(LeafSystem):
 
 def base_pose_from_mark(mark_xy, yaw: float, mark_offset) -> np.ndarray:
     """Base [x, y, yaw] from the world position of its first mark, the base yaw and the mark's base-frame offset."""
-    c, s = np.cos(yaw), np.sin(yaw)
-    ox, oy = float(mark_offset[0]), float(mark_offset[1])
-    return np.array([mark_xy[0] - (c * ox - s * oy), mark_xy[1] - (s * ox + c * oy), yaw])
+    return np.array([*base_position_from_mark(mark_xy, yaw, mark_offset), yaw])
 
 
 class PacedSource:

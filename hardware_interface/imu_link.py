@@ -24,12 +24,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from models.parameters import ImuParameters
-from models.units import STANDARD_GRAVITY, rad
+from systems import imu as imu_model
 
 SYNC = b"\xa5\x5a"
 FRAME_SIZE = 24
 _BODY = struct.Struct("<BHI3h3hB")
-RAW_LIMIT = 32767
+RAW_LIMIT = int(imu_model.RAW_LIMIT)
 
 
 def crc16(data: bytes, crc: int = 0xFFFF) -> int:
@@ -55,12 +55,12 @@ class ImuFrame:
     def gyro(self, params: ImuParameters | None = None) -> np.ndarray:
         """Angular rate in rad/s."""
         p = params or ImuParameters()
-        return np.asarray(self.gyro_raw, dtype=float) * rad(1.0) / p.gyro_sensitivity_lsb_per_dps
+        return np.asarray(self.gyro_raw, dtype=float) / imu_model.gyro_lsb_per_rad_s(p)
 
     def accel(self, params: ImuParameters | None = None) -> np.ndarray:
         """Specific force in m/s^2."""
         p = params or ImuParameters()
-        return np.asarray(self.accel_raw, dtype=float) * STANDARD_GRAVITY / p.accel_sensitivity_lsb_per_g
+        return np.asarray(self.accel_raw, dtype=float) / imu_model.accel_lsb_per_m_s2(p)
 
 
 def encode_frame(imu_id: int, seq: int, t_us: int, gyro_raw, accel_raw, saturated: bool | None = None) -> bytes:

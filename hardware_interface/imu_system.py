@@ -94,12 +94,7 @@ class ImuLinkSystem(LeafSystem):
         try:
             frames = self.link.poll()  # non-blocking: what has arrived since the last cycle
         except PortGone as e:
-            self.trip_wall = now
-            self.trip = Trip("imu_port_gone", str(e), context.get_time())
-            if self.on_trip is not None:
-                self.on_trip()
-                self.torque_off_wall = time.monotonic()
-            return EventStatus.ReachedTermination(self, f"{self.trip.kind}: {self.trip.detail}")
+            return self._stop(Trip("imu_port_gone", str(e), context.get_time()), now)
         for frame in frames:
             if frame.imu_id not in self._state:
                 continue
@@ -116,11 +111,14 @@ class ImuLinkSystem(LeafSystem):
         for imu_id in ids:
             silent = now - self._last_wall.get(imu_id, self._t0_wall)
             if silent > self.timeout_s:
-                self.trip_wall = now
-                self.trip = Trip("imu_watchdog", f"no frame from IMU {imu_id} ({self.mounts[imu_id]}) for "
-                                                 f"{silent:.3f} s", context.get_time())
-                if self.on_trip is not None:
-                    self.on_trip()
-                    self.torque_off_wall = time.monotonic()
-                return EventStatus.ReachedTermination(self, f"{self.trip.kind}: {self.trip.detail}")
+                return self._stop(Trip("imu_watchdog", f"no frame from IMU {imu_id} ({self.mounts[imu_id]}) for "
+                                                       f"{silent:.3f} s", context.get_time()), now)
         return EventStatus.Succeeded()
+
+    def _stop(self, trip: Trip, now: float) -> EventStatus:
+        """Keep ``trip`` (tripped at wall time ``now``), switch torque off through ``on_trip``, end the run."""
+        self.trip, self.trip_wall = trip, now
+        if self.on_trip is not None:
+            self.on_trip()
+            self.torque_off_wall = time.monotonic()
+        return EventStatus.ReachedTermination(self, f"{trip.kind}: {trip.detail}")

@@ -27,6 +27,8 @@ import socket
 import serial
 from dynamixel_sdk import COMM_NOT_AVAILABLE, COMM_SUCCESS, GroupBulkRead, PortHandler
 
+from hardware_interface.protocol import wire_time_s
+
 POLL_S = 0.001
 """Blocking read timeout of the port: the longest a receive loop sleeps before it checks its deadline."""
 
@@ -49,7 +51,7 @@ class UrlPortHandler(PortHandler):
             sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         self.is_open = True
         self.ser.reset_input_buffer()
-        self.tx_time_per_byte = (1000.0 / self.baudrate) * 10.0
+        self.tx_time_per_byte = 1000.0 * wire_time_s(1, self.baudrate)  # ms, as the SDK keeps it
         return True
 
     def setPacketTimeout(self, packet_length):  # noqa: N802 - the SDK's name

@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from diagrams.scenario import scenario_yaml
+from models.units import deg
 
 EXIT_DONE, EXIT_STOPPED, EXIT_INTERRUPTED = 0, 1, 130
 
@@ -62,9 +63,9 @@ def summarize_hardware(run, log, outcome, bus_info: dict, registers: dict) -> di
     if run.sim is not None and len(log):
         diff = {}
         for j in joints:
-            e = np.degrees(log[f"q_{j}"] - log[f"sim_q_{j}"])
+            e = deg(log[f"q_{j}"] - log[f"sim_q_{j}"])
             diff[f"joint_rms_difference_deg_{j}"] = float(np.sqrt(np.mean(e**2)))
-        sim_err = [np.degrees(log[f"sim_q_{j}"] - log[f"q_ref_{j}"]) for j in joints]
+        sim_err = [deg(log[f"sim_q_{j}"] - log[f"q_ref_{j}"]) for j in joints]
         summary["simulation"] = {
             "joint_tracking_error_rms_deg": float(np.sqrt(np.mean(np.concatenate(sim_err) ** 2))),
             **diff,
@@ -87,7 +88,7 @@ def write_hardware_outputs(run, log, summary: dict, outcome, stage: Path) -> Non
     handles = make_plant(run.params)
     outputs = run.scenario.outputs
     if outputs.plots and len(log):
-        from idse.report.logs import RunLog
+        from models.runlog import RunLog
 
         measured = {k: v for k, v in log.columns.items() if k == "t" or not np.all(np.isnan(v))}
         plot_log = RunLog(measured, log.joint_names, log.metadata)

@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from diagrams.scenario import Scenario
-from idse.hardware_outputs import (  # noqa: F401 - the run's outputs, re-exported
+from idse.hardware_outputs import (
     EXIT_DONE,
     EXIT_INTERRUPTED,
     EXIT_STOPPED,
@@ -30,7 +30,6 @@ from idse.hardware_outputs import (  # noqa: F401 - the run's outputs, re-export
     camera_summary,
     summarize_hardware,
     write_hardware_outputs,
-    write_measured_replay,
 )
 
 

@@ -12,6 +12,7 @@ import numpy as np
 
 from diagrams.run import Run, build_run, initialize, logged_states, run_log, simulate
 from diagrams.scenario import Scenario, scenario_yaml
+from models.units import deg
 
 PAPER_OBSERVATIONS = {
     "base_rotation_deg": ("over 45 deg", lambda v: v > 45.0),
@@ -76,7 +77,7 @@ def camera_summary(run: Run, log) -> dict | None:
     for key, times in (("", t - lag_s), ("_at_publication", t)):
         mark, yaw = truth_at(times)
         err = np.linalg.norm(rows[:2].T - mark, axis=1)[seen]
-        yaw_err = np.degrees(np.abs(rows[2] - yaw))[both]
+        yaw_err = deg(np.abs(rows[2] - yaw))[both]
         if err.size:
             out[f"position_error_rms_m{key}"] = float(np.sqrt(np.mean(err**2)))
             out[f"position_error_max_m{key}"] = float(np.max(err))
@@ -122,9 +123,9 @@ def summarize(run: Run, log, wall_s: float) -> dict:
         q0 = run.plan.q[0]
         q_end = np.array([log[f"q_{j}"][-1] for j in run.plan.joint_names])
         summary["reorient"] = {
-            "target_yaw_deg": math.degrees(reorient["target_yaw_rad"]),
-            "planned_yaw_deg": math.degrees(reorient["predicted_yaw_rad"]),
-            "achieved_yaw_deg": math.degrees(float(log["base_yaw"][-1] - log["base_yaw"][0])),
+            "target_yaw_deg": deg(reorient["target_yaw_rad"]),
+            "planned_yaw_deg": deg(reorient["predicted_yaw_rad"]),
+            "achieved_yaw_deg": deg(float(log["base_yaw"][-1] - log["base_yaw"][0])),
             "loops": reorient["loops"], "shape": reorient["shape"], "size_rad": reorient["size_rad"],
             "joints_return_error_rad": float(np.max(np.abs(q_end - q0))),
         }

@@ -96,8 +96,6 @@ _TABLE = (
 )
 REGISTERS: dict[str, Register] = {r.name: r for r in _TABLE}
 """Every register by name."""
-BY_ADDRESS: dict[int, Register] = {r.address: r for r in _TABLE}
-"""Every register by its start address."""
 TABLE_SIZE = 74
 """Bytes in the control table image (addresses 0..73)."""
 FIRMWARE_VERSION = 36
@@ -217,11 +215,6 @@ def rad_s_to_speed(w: float) -> int:
 def current_to_amps(raw: int) -> float:
     """Current register (addr 68) to A: 4.5 mA x (value - 2048)."""
     return (int(raw) - CURRENT_CENTER) * CURRENT_A_PER_UNIT
-
-
-def amps_to_current(i: float) -> int:
-    """A to the current register (rounded, clipped to 0..4095)."""
-    return min(max(round(i / CURRENT_A_PER_UNIT) + CURRENT_CENTER, 0), 4095)
 
 
 def goal_torque_to_amps(raw: int) -> float:

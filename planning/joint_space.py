@@ -56,7 +56,8 @@ class JointPathReference:
         return seg.qa + d * s, d * sd
 
 
-def _joint_index(name: str, joint_names: list[str], where: str) -> int:
+def active_joint_index(name: str, joint_names: list[str], where: str) -> int:
+    """Index of ``name`` among the active ``joint_names``; IdseError at ``where`` if it is unknown or locked."""
     if name not in JOINT_NAMES:
         raise IdseError(f"{where}: unknown joint (known: {', '.join(JOINT_NAMES)})")
     if name not in joint_names:
@@ -86,7 +87,7 @@ def waypoint_reference(spec: TrajectorySpec, q0: np.ndarray, params: ArmParamete
             raise IdseError(f"{where}: an empty waypoint (name at least one joint)")
         q = points[-1].copy()
         for name, value in waypoint.items():
-            k = _joint_index(name, joint_names, f"{where}.{name}")
+            k = active_joint_index(name, joint_names, f"{where}.{name}")
             q[k] = value
         check_in_limits(q, params, joint_names, where)
         points.append(q)

@@ -8,8 +8,9 @@ from pydrake.trajectories import PiecewisePolynomial
 
 from models.constraints import validate
 from models.errors import IdseError
-from models.parameters import JOINT_NAMES, ArmParameters
+from models.parameters import ArmParameters
 from models.plant import ArmHandles, make_plant
+from planning.joint_space import active_joint_index, check_in_limits
 from planning.preview import PreviewReport, preview_plan
 from planning.references import BaseReference, PathReference, path_reference
 from planning.spec import EE_TASKS, JOINT_MODES, TrajectorySpec
@@ -187,16 +188,9 @@ def start_state(spec: TrajectorySpec, params: ArmParameters, joint_names: list[s
     """(base pose, active joint angles) at t = 0; a start angle for a locked or unknown joint is an error."""
     q0 = np.zeros(len(joint_names))
     for name, value in spec.start_joints.items():
-        where = f"trajectory.start_joints.{name}"
-        if name not in JOINT_NAMES:
-            raise IdseError(f"{where}: unknown joint (known: {', '.join(JOINT_NAMES)})")
-        if name not in joint_names:
-            raise IdseError(f"{where}: joint is locked in this configuration (active: {', '.join(joint_names)})")
-        jp = params.joints[JOINT_NAMES.index(name)]
-        if not (math.isfinite(value) and jp.lower_limit <= value <= jp.upper_limit):
-            raise IdseError(f"{where}: {value!r} rad is outside the joint limits "
-                            f"[{jp.lower_limit:.4f}, {jp.upper_limit:.4f}]")
-        q0[joint_names.index(name)] = value
+        k = active_joint_index(name, joint_names, f"trajectory.start_joints.{name}")
+        check_in_limits(np.array([value], dtype=float), params, [name], "trajectory.start_joints")
+        q0[k] = value
     if len(spec.start_base) != 3 or not all(math.isfinite(v) for v in spec.start_base):
         raise IdseError(f"trajectory.start_base: expected finite [x, y, yaw], got {spec.start_base!r}")
     if len(spec.initial_momentum) != 3 or not all(math.isfinite(v) for v in spec.initial_momentum):

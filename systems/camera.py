@@ -170,14 +170,6 @@ def add_camera(builder: DiagramBuilder, handles, params: ArmParameters, camera: 
     return ports
 
 
-def add_camera_measurement(builder: DiagramBuilder, handles, params: ArmParameters,
-                           camera: CameraParameters | None = None, ideal: bool = False, noise: bool = True,
-                           seed: int = 0):
-    """The camera's mark position (2, m, world) as an output port (``add_camera_measurements`` without yaw)."""
-    return add_camera_measurements(builder, handles, params, camera, ideal, noise, seed,
-                                   yaw=False)["mark_position"]
-
-
 def add_camera_measurements(builder: DiagramBuilder, handles, params: ArmParameters,
                             camera: CameraParameters | None = None, ideal: bool = False, noise: bool = True,
                             seed: int = 0, yaw: bool = True) -> dict:

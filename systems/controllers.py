@@ -45,6 +45,15 @@ REGISTER_MAX = 254
 """Largest value of the MX P/I/D gain registers (addresses 26-28)."""
 
 
+def _sample_times(period, offset) -> tuple[float, float]:
+    """(period, offset) of a periodic update as floats: period positive, offset (first sample) zero or positive."""
+    if isinstance(period, bool) or not (isinstance(period, (int, float)) and period > 0):
+        raise IdseError(f"period: must be a positive number of seconds, got {period!r}")
+    if isinstance(offset, bool) or not (isinstance(offset, (int, float)) and offset >= 0):
+        raise IdseError(f"offset: must be zero or a positive number of seconds, got {offset!r}")
+    return float(period), float(offset)
+
+
 def _vector(name: str, value, n: int | None = None, non_negative: bool = True) -> np.ndarray:
     """A per-joint float vector from a scalar or sequence; an IdseError names a bad entry."""
     arr = np.atleast_1d(np.asarray(value, dtype=float)).copy()
@@ -106,18 +115,15 @@ class DigitalPid(Diagram):
         self.ki = _vector("ki", ki, n)
         self.kd = _vector("kd", kd, n)
         self.supply_voltage = _vector("supply_voltage", supply_voltage, n)
-        if isinstance(period, bool) or not (isinstance(period, (int, float)) and period > 0):
-            raise IdseError(f"period: must be a positive number of seconds, got {period!r}")
+        period, offset = _sample_times(period, offset)
         if not (isinstance(derivative_filter_s, (int, float)) and derivative_filter_s >= 0):
             raise IdseError(f"derivative_filter_s: must be zero or positive, got {derivative_filter_s!r}")
         if anti_windup not in ("clamping", "back_calculation", "none"):
             raise IdseError(f"anti_windup: must be 'clamping', 'back_calculation' or 'none', got {anti_windup!r}")
         if not back_calculation_time_s > 0:
             raise IdseError(f"back_calculation_time_s: must be positive, got {back_calculation_time_s!r}")
-        if isinstance(offset, bool) or not (isinstance(offset, (int, float)) and offset >= 0):
-            raise IdseError(f"offset: must be zero or a positive number of seconds, got {offset!r}")
-        self.period = T = float(period)
-        self.offset = float(offset)
+        self.period = T = period
+        self.offset = offset
         self.derivative_filter_s = float(derivative_filter_s)
         self.anti_windup = anti_windup
         self.back_calculation_time_s = tt = float(back_calculation_time_s)
@@ -279,14 +285,9 @@ class ComputedTorque(ControllerPorts):
         super().__init__(n)
         if base not in ("free", "fixed"):
             raise IdseError(f"base: must be 'free' or 'fixed', got {base!r}")
-        if not (isinstance(period, (int, float)) and period > 0):
-            raise IdseError(f"period: must be a positive number of seconds, got {period!r}")
-        if isinstance(offset, bool) or not (isinstance(offset, (int, float)) and offset >= 0):
-            raise IdseError(f"offset: must be zero or a positive number of seconds, got {offset!r}")
-        self.offset = float(offset)
+        self.period, self.offset = _sample_times(period, offset)
         self.kp = _vector("kp", kp, n)
         self.kd = _vector("kd", kd, n)
-        self.period = float(period)
         self.base = base
         self.handles = handles
         self._plant = handles.plant

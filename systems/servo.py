@@ -25,6 +25,7 @@ from pydrake.systems.primitives import MatrixGain
 
 from models.control_table import (
     CURRENT_A_PER_UNIT,
+    DIRECTION_BIT,
     ENCODER_CENTER_COUNT,
     ENCODER_COUNTS_PER_REV,
     FIRMWARE_PWM_FULL_SCALE,
@@ -32,9 +33,6 @@ from models.control_table import (
     SIGNED_MAGNITUDE_MAX,
     VOLTAGE_V_PER_UNIT,
     gains_from_registers,
-    quantize_position,  # noqa: F401 - the register conversions of arrays live in models.control_table
-    signed_magnitude_register,  # noqa: F401
-    signed_magnitude_to_si,  # noqa: F401
 )
 from models.errors import IdseError
 from models.parameters import ServoParameters, ServoRegisters
@@ -45,7 +43,6 @@ POSITION_MODE = "position"
 TORQUE_MODE = "torque"
 _TWO_PI = 2.0 * np.pi
 _COUNTS_PER_RAD = ENCODER_COUNTS_PER_REV / _TWO_PI
-_RAD_S_PER_SPEED_UNIT = RAD_S_PER_SPEED_UNIT
 
 
 def _per_servo(value, n: int, name: str) -> list:
@@ -65,9 +62,9 @@ def counts_expression(counts):
 
 
 def _signed_magnitude_expression(value, unit: float):
-    """Symbolic ``signed_magnitude_register``."""
+    """Symbolic ``models.control_table.signed_magnitude_register``."""
     mag = smin(round_expression(abs(value) / unit), SIGNED_MAGNITUDE_MAX)
-    return mag + if_then_else(value < 0, 1024.0, 0.0)
+    return mag + if_then_else(value < 0, float(DIRECTION_BIT), 0.0)
 
 
 class _FirmwareSpec:
@@ -221,7 +218,7 @@ def _register_rows(servos, q, w, v) -> dict[str, list]:
         "present_voltage_raw", "present_position", "present_speed", "present_current")}
     for k, s in enumerate(servos):
         counts = counts_expression(ENCODER_CENTER_COUNT + q[k] * _COUNTS_PER_RAD)
-        speed_units = smin(round_expression(abs(w[k]) / _RAD_S_PER_SPEED_UNIT), SIGNED_MAGNITUDE_MAX)
+        speed_units = smin(round_expression(abs(w[k]) / RAD_S_PER_SPEED_UNIT), SIGNED_MAGNITUDE_MAX)
         _, i, _ = motor_expressions(s, v[k], w[k], s.stall_current, s.supply_voltage)
         i_units = clip_expression(round_expression(i / CURRENT_A_PER_UNIT), -2048.0, 2047.0)
         rows["present_position_raw"].append(counts)
@@ -231,7 +228,7 @@ def _register_rows(servos, q, w, v) -> dict[str, list]:
         rows["present_current_raw"].append(2048.0 + i_units)
         rows["present_voltage_raw"].append(0.0 * v[k] + float(np.rint(s.supply_voltage / VOLTAGE_V_PER_UNIT)))
         rows["present_position"].append((counts - ENCODER_CENTER_COUNT) / _COUNTS_PER_RAD)
-        rows["present_speed"].append(speed_units * _RAD_S_PER_SPEED_UNIT * if_then_else(w[k] < 0, -1.0, 1.0))
+        rows["present_speed"].append(speed_units * RAD_S_PER_SPEED_UNIT * if_then_else(w[k] < 0, -1.0, 1.0))
         rows["present_current"].append(i_units * CURRENT_A_PER_UNIT)
     return rows
 

@@ -8,6 +8,7 @@ examples; ``-m slow`` runs 10x as many.
 """
 
 import binascii
+import math
 import shutil
 import struct
 import subprocess
@@ -35,6 +36,13 @@ def test_frame_layout_is_sync_id_seq_time_gyro_accel_flags_crc():
     assert fields[:9] == (2, 513, 4_000_000_123, -1, 2, 32767, 100, -200, 16384)
     assert fields[9] == 1  # a gyro axis at +32767: saturated
     assert fields[10] == binascii.crc_hqx(frame[2:22], 0xFFFF)
+
+
+def test_frame_converts_raw_samples_to_si_with_the_mpu6000_sensitivities():
+    # Datasheet scales, independently: 131 LSB = 1 deg/s (+-250 deg/s range), 16384 LSB = 1 g = 9.80665 m/s^2.
+    frame = decode_frame(encode_frame(1, 0, 0, (131, -262, 0), (16384, 0, -8192)))
+    assert frame.gyro() == pytest.approx([math.pi / 180, -math.pi / 90, 0.0], rel=1e-12)
+    assert frame.accel() == pytest.approx([9.80665, 0.0, -4.903325], rel=1e-12)
 
 
 def test_parser_counts_dropped_corrupted_and_out_of_order_frames():

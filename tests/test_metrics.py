@@ -68,8 +68,6 @@ def test_controller_step_time_measures_the_controllers_own_update():
     which only passes goal positions on, far below that."""
     import time
 
-    from pydrake.systems.framework import BasicVector
-
     from diagrams.run import build_run, initialize, run_log, simulate
     from diagrams.scenario import load_scenario
     from idse.analysis.timing import controller_step_times
@@ -90,7 +88,6 @@ def test_controller_step_time_measures_the_controllers_own_update():
                 pass
             discrete.set_value(np.zeros(self.n))
 
-    del BasicVector
     register_controller("test_slow_hold", SlowHold)
     slow = build_run(load_scenario(None, ["controller.scheme=test_slow_hold", "duration_s=0.05"]))
     initialize(slow)

@@ -48,6 +48,7 @@ class RunFolder:
 def read_run_folder(path) -> RunFolder:
     """``log.csv`` (required), ``summary.json`` and ``scenario.yaml`` (optional) of a run folder."""
     from idse.report.logs import read_csv
+    from models.yamlio import read_text
 
     p = Path(path)
     if not p.is_dir():
@@ -58,10 +59,10 @@ def read_run_folder(path) -> RunFolder:
     summary = {}
     if (p / "summary.json").is_file():
         try:
-            summary = json.loads((p / "summary.json").read_text())
+            summary = json.loads(read_text(p / "summary.json", "summary"))
         except ValueError as e:
             raise IdseError(f"{p / 'summary.json'}: not valid JSON ({e})") from None
-    scenario_text = (p / "scenario.yaml").read_text() if (p / "scenario.yaml").is_file() else ""
+    scenario_text = read_text(p / "scenario.yaml", "scenario") if (p / "scenario.yaml").is_file() else ""
     return RunFolder(p, log, summary, scenario_text)
 
 

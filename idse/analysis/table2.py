@@ -22,7 +22,7 @@ import numpy as np
 from idse.analysis.ttest import DEFAULT_ALPHA, difference_ttest
 from models.errors import IdseError
 from models.runlog import RunLog
-from models.units import DEG_PER_RAD
+from models.units import DEG_PER_RAD, rad
 
 MM_PER_M = 1000.0
 
@@ -58,7 +58,7 @@ def measurement_errors(scenario, params, joint_names: list[str], duration_s: flo
     imu = inst.imu
     arw = imu.gyro_noise_density_dps * math.sqrt(duration_s)
     bias = imu.gyro_bias_walk_dps * duration_s**1.5 / math.sqrt(3.0)
-    deltas["base_yaw"] = math.radians(math.hypot(arw, bias))
+    deltas["base_yaw"] = rad(math.hypot(arw, bias))
     pixel = inst.camera.pixel_size
     deltas["base_x"] = deltas["base_y"] = pixel
     reach = sum(link.length for link in params.links)

@@ -25,7 +25,8 @@ def _fixed_inputs(log, row: int, qd_ref: np.ndarray) -> dict[str, np.ndarray]:
 
 
 def controller_step_times(run, log, samples: int = 100) -> dict:
-    """{'mean_s', 'sd_s', 'max_s', 'n'} of the controller's per-step wall time (or {} if it cannot be stepped)."""
+    """{'mean_s', 'median_s', 'sd_s', 'max_s', 'n'} of the controller's per-step wall time (or {} if it cannot
+    be stepped)."""
     try:
         return _step_times(run, log, samples)
     except Exception:  # a user scheme that cannot be stepped alone: the figure is auxiliary, the run stands

@@ -11,7 +11,7 @@ import numpy as np
 from scipy import stats
 
 from models.errors import IdseError
-from models.fileio import atomic_write_text
+from models.fileio import atomic_write_bytes, atomic_write_text
 
 TRIALS_DIR = "trials"
 MANIFEST = "campaign.json"
@@ -160,8 +160,6 @@ def plot_metric(summary: list[dict], metric: str, factor_paths: list[str], path:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=100)
     plt.close(fig)
-    from models.fileio import atomic_write_bytes
-
     atomic_write_bytes(path, buf.getvalue())
     return True
 

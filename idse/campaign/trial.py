@@ -121,11 +121,8 @@ def run_trial(trial: dict) -> dict:
     initialize(run)
     advance_s = simulate(run)
     log = run_log(run)
-    metrics = run_metrics(log)
     timing = controller_step_times(run, log)
-    for key in ("mean_s", "median_s", "max_s"):
-        if key in timing:
-            metrics[f"controller_step_time_{key}"] = timing[key]
+    metrics = run_metrics(log, summary={"controller_step_time": timing})
     return {
         **trial,
         "metrics": metrics,

@@ -18,7 +18,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a base-scenario field for every trial, e.g. --set duration_s=2 (repeatable; "
                         "part of the campaign, so a resume needs the same --set)")
-    p.add_argument("--json", action="store_true", help="print the per-level summary as JSON")
+    p.add_argument("--json", action="store_true",
+                   help="print the result as JSON (counts, per-level summary, plots, comparison)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -46,7 +47,7 @@ def run(args: argparse.Namespace) -> int:
     result = run_campaign(args.campaign, args.out, workers=args.workers, scheduler=args.scheduler,
                           progress=not args.quiet, overrides=args.overrides)
     if args.json:
-        print(json.dumps({k: v for k, v in result.items()}, indent=1, default=float))
+        print(json.dumps(result, indent=1, default=float))
     else:
         print(format_report(result))
     return 0

@@ -48,7 +48,6 @@ def build_report(run_a: str, run_b: str | None, alpha: float) -> dict:
     from idse.analysis.ttest import check_alpha
     from models.configurations import load_parameters
     from models.errors import IdseError
-    from models.runlog import RunLog
 
     alpha = check_alpha(alpha)
     warnings: list[str] = []
@@ -70,15 +69,14 @@ def build_report(run_a: str, run_b: str | None, alpha: float) -> dict:
         folders = (fa,)
     else:
         fb = read_run_folder(run_b)
-        t, la, lb = common_time_base(fa.log, fb.log, warn)
+        _, la, lb = common_time_base(fa.log, fb.log, warn)
         joints = [j for j in fa.log.joint_names if j in fb.log.joint_names]
         if not joints:
             raise IdseError(f"compare: the runs share no joint ({', '.join(fa.log.joint_names)} against "
                             f"{', '.join(fb.log.joint_names)})")
         a, b = la.columns, lb.columns
         label_a, label_b = run_a, run_b
-        metrics_a = run_metrics(RunLog(dict(la.columns), la.joint_names), "", fa.summary)
-        metrics_b = run_metrics(RunLog(dict(lb.columns), lb.joint_names), "", fb.summary)
+        metrics_a, metrics_b = run_metrics(la, "", fa.summary), run_metrics(lb, "", fb.summary)
         folders = (fa, fb)
     scenario = _scenario_of(*folders)
     params = load_parameters(scenario.config, scenario.params_file or None)
@@ -89,10 +87,7 @@ def build_report(run_a: str, run_b: str | None, alpha: float) -> dict:
         raise IdseError("compare: the two series share no Table 2 quantity with 2 or more measured samples")
     return {"a": label_a, "b": label_b, "alpha": alpha, "rows": [r.as_dict() for r in rows],
             "metrics_a": metrics_a, "metrics_b": metrics_b, "warnings": warnings,
-            "_rows": rows, "_diffs": diffs, "_t": t}
-
-
-
+            "_rows": rows, "_diffs": diffs}
 
 
 def write_figure(report: dict, path: Path) -> None:
@@ -158,7 +153,7 @@ def format_metrics(label: str, m: dict) -> str:
 
 def run(args: argparse.Namespace) -> int:
     """Run the subcommand; returns the exit status."""
-    from idse.analysis.table2 import Table2Row, format_table
+    from idse.analysis.table2 import format_table
     from models.fileio import check_output_dir
 
     if args.out:
@@ -169,8 +164,7 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps({k: v for k, v in report.items() if not k.startswith("_")}, indent=1, default=float))
     else:
-        rows = [r if isinstance(r, Table2Row) else Table2Row(**r) for r in report["_rows"]]
-        print(format_table(rows, report["alpha"], f"A = {report['a']}\nB = {report['b']}"))
+        print(format_table(report["_rows"], report["alpha"], f"A = {report['a']}\nB = {report['b']}"))
         for side in ("a", "b"):
             print(format_metrics(side.upper(), report[f"metrics_{side}"]))
     return 0

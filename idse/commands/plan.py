@@ -6,7 +6,6 @@ Writes DIR/plan.csv, DIR/preview.json and DIR/model.sdf atomically (all or none)
 
 import argparse
 import json
-import math
 from pathlib import Path
 
 from models.arm_sdf import arm_sdf
@@ -14,6 +13,7 @@ from models.configurations import load_parameters
 from models.constraints import validate
 from models.errors import IdseError
 from models.fileio import check_output_dir, staged_output
+from models.units import deg
 from models.yamlio import loads_typed, parse_yaml_text, read_text
 from planning import default_case_study_search, default_case_study_trajectory
 from planning.planner import Planner, plan_trajectory
@@ -139,5 +139,5 @@ def run(args: argparse.Namespace) -> int:
         where = f"wrote {args.out}/plan.csv" if args.out is not None else "planned"
         print(f"{where} ({s['samples']} samples, {len(plan.joint_names)} joints: "
               f"{', '.join(plan.joint_names)}){', preview.json, model.sdf' if args.out is not None else ''}; "
-              f"final base yaw {math.degrees(plan.base[-1, 2]):.1f} deg")
+              f"final base yaw {deg(plan.base[-1, 2]):.1f} deg")
     return 0 if report.feasible else 1

@@ -56,13 +56,17 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _camera(fov_deg=None, height=None):
+    """The nominal camera with the options' values, checked by the fields' own constraints
+    (``CameraParameters``: a field of view in (0, 180) deg, a height in (0, 20] m)."""
+    from models.constraints import field_problems
+    from models.errors import IdseError
     from models.parameters import CameraParameters, replace
 
-    camera = CameraParameters()
-    if fov_deg is not None:
-        camera = replace(camera, horizontal_fov_deg=_positive("--fov-deg", fov_deg))
-    if height is not None:
-        camera = replace(camera, height=_positive("--camera-height", height))
+    options = {"horizontal_fov_deg": ("--fov-deg", fov_deg), "height": ("--camera-height", height)}
+    camera = replace(CameraParameters(), **{f: v for f, (_, v) in options.items() if v is not None})
+    for where, problem in field_problems(camera):
+        if where in options:
+            raise IdseError(f"{options[where][0]}: {problem}")
     return camera
 
 

@@ -1,7 +1,7 @@
-"""Run logs of a simulation or experiment: a table of named columns, CSV and MATLAB files, summary metrics.
+"""Run logs of a simulation or experiment as CSV and MATLAB files, and their summary metrics.
 
-The lead's ``idse case-study`` / ``idse simulate`` commands fill a :class:`RunLog`; this module writes it for
-spreadsheets (CSV) and MATLAB labs (.mat) and reduces it to the numbers the paper reports in section 5.
+A run fills a :class:`models.runlog.RunLog` (re-exported here); this module writes it for spreadsheets (CSV) and
+MATLAB labs (.mat), reads it back, and reduces it to the numbers the paper reports in section 5.
 """
 
 from __future__ import annotations
