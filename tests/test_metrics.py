@@ -95,3 +95,9 @@ def test_controller_step_time_measures_the_controllers_own_update():
     timing = controller_step_times(slow, run_log(slow), samples=5)
     assert timing["n"] == 5 and timing["mean_s"] >= 0.003
     assert timing["mean_s"] < 0.05
+
+
+def test_a_servo_without_a_measured_motor_voltage_reports_no_power_rather_than_zero():
+    t = np.linspace(0, 1, 101)
+    m = power_metrics(_log(t, voltage_joint1=np.full_like(t, np.nan), current_joint1=np.full_like(t, 0.5)))
+    assert "power_mean_w" not in m and "power_joint1_mean_w" not in m

@@ -126,8 +126,8 @@ def power_metrics(log: RunLog, prefix: str = "", smooth_s: float = SMOOTH_S) -> 
     found = False
     for j in log.joint_names:
         v_name, i_name = f"{prefix}voltage_{j}", f"{prefix}current_{j}"
-        if not log.has(v_name, i_name):
-            continue
+        if not log.has(v_name, i_name) or not (np.isfinite(log[v_name]).any() and np.isfinite(log[i_name]).any()):
+            continue  # not measured (a servo reports its supply, not its motor voltage): no power, rather than 0 W
         v, i = np.nan_to_num(log[v_name]), np.nan_to_num(log[i_name])
         p = v * i
         p_smooth = moving_average(v, window) * moving_average(i, window)
