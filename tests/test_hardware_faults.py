@@ -85,7 +85,32 @@ def _timed(spec: str):
     return act
 
 
+STARVED = 3 * PERIOD
+"""A bus period this long before the trip means the machine starved the loop or the emulator (another process
+hogging both cores), so the run did not test the fault path: the claims about a fault are then checked on a
+second run."""
+
+
+def _starved_before_trip(out) -> bool:
+    faults_file = out / "faults.json"
+    if not faults_file.exists():
+        return False
+    trip_t = read_json(faults_file)["faults"][0]["t"]
+    timing = np.genfromtxt(out / "timing.csv", delimiter=",", names=True)
+    window = (timing["t"] >= 0) & (timing["t"] <= trip_t + PERIOD / 2)
+    return bool(np.any(np.nan_to_num(timing["period_s"][window]) > STARVED))
+
+
 def _run_with_fault(tmp_path, action, mark, *args, overrides=(), faults=(), tolerant=True):
+    result = _run_with_fault_once(tmp_path, action, mark, *args, overrides=overrides, faults=faults,
+                                  tolerant=tolerant)
+    if _starved_before_trip(tmp_path):
+        result = _run_with_fault_once(tmp_path, action, mark, *args, overrides=overrides, faults=faults,
+                                      tolerant=tolerant)
+    return result
+
+
+def _run_with_fault_once(tmp_path, action, mark, *args, overrides=(), faults=(), tolerant=True):
     emu = emulator_for(faults=faults)
     watch = Watch(emu, powered_ids(emu))
     if mark is not None:
