@@ -69,3 +69,12 @@ def test_emulate_stops_cleanly_on_sigterm(emulate):
     start = time.monotonic()
     assert proc.wait(10) == 0 and time.monotonic() - start < 5
     assert "Traceback" not in proc.stderr.read()
+
+
+@pytest.mark.parametrize("baud", ["0", "5000000"])
+def test_hardware_run_refuses_a_baud_outside_the_bus_fields_range_before_touching_the_port(tmp_path, baud):
+    """--baud is checked by instrumentation.bus.baud_rate's declared range (1200..4,500,000 bps)."""
+    proc = run_idse("hardware", "run", "scenarios/case_study.yaml", "--port", "/dev/no-such-port", "--baud", baud,
+                    "--out", str(tmp_path / "out"))
+    assert_one_line_error(proc, "instrumentation.bus.baud_rate", baud)
+    assert list(tmp_path.iterdir()) == []

@@ -70,12 +70,11 @@ def run(args: argparse.Namespace) -> int:
 
     from diagrams.scenario import load_scenario
     from idse.hardware_run import execute_hardware_run
-    from models.errors import IdseError
 
-    scenario = load_scenario(args.scenario, args.overrides)
-    baud = args.baud if args.baud is not None else scenario.instrumentation.bus.baud_rate
-    if baud <= 0:
-        raise IdseError(f"--baud: must be positive, got {baud}")
+    # --baud is the scenario's bus field, so its declared constraint applies and scenario.yaml records it.
+    baud_override = [] if args.baud is None else [f"instrumentation.bus.baud_rate={args.baud}"]
+    scenario = load_scenario(args.scenario, [*args.overrides, *baud_override])
+    baud = scenario.instrumentation.bus.baud_rate
     status, summary, files = execute_hardware_run(scenario, args.out, args.port, baud, args.imu_port, args.both,
                                                   progress=not args.quiet, camera=args.camera,
                                                   calibration=args.calibration)
