@@ -30,6 +30,7 @@ from emulator.serial_server import BusServer, Pty
 from emulator.servo_bank import EmulatedServo, ServoBank, initial_table
 from emulator.servo_bank2 import ServoBank2
 from emulator.usb_adapter import FACTORY_LATENCY_MS, FtdiChip, UsbSysfs
+from hardware_interface import realtime
 from hardware_interface.imu_link import encode_frame
 from hardware_interface.imu_system import IMU_MOUNTS
 from models.configurations import active_joint_names
@@ -133,7 +134,7 @@ class Emulator:
                 if self.protocol == 1:
                     servos[servo_id].set("torque_limit", servos[servo_id].get("max_torque"))
         for f in self.timed:
-            if f.kind in ("silent", "error") and f.servo_id not in servos:
+            if f.kind in ("silent", "reboot", "error") and f.servo_id not in servos:
                 raise_unknown(f, servos)
             if f.kind == "error" and f.bit not in _error_bits(self.protocol):
                 from models.errors import IdseError
@@ -172,6 +173,7 @@ class Emulator:
                 _SAVED_SWITCH_INTERVAL[0] = sys.getswitchinterval()
                 sys.setswitchinterval(min(_SAVED_SWITCH_INTERVAL[0], SWITCH_INTERVAL_S))
             _RUNNING.add(id(self))
+        realtime.freeze()  # its replies are timed: no full collector pass while it runs (hardware_interface.realtime)
         self.bus_server = BusServer(self.bank, self.fault_state, self.rng, self.tcp_port, self.protocol)
         if self.realtime:
             self.bus_server.before_packet = self._catch_up
@@ -204,6 +206,7 @@ class Emulator:
                 _RUNNING.discard(id(self))
                 if not _RUNNING:  # the last emulator of the process restores the interpreter's setting
                     sys.setswitchinterval(_SAVED_SWITCH_INTERVAL[0])
+                realtime.thaw()
 
     def __enter__(self) -> "Emulator":
         self.start()
@@ -285,6 +288,8 @@ class Emulator:
         for f in due:
             if f.kind == "silent":
                 self.bank.servos[f.servo_id].silent = True
+            elif f.kind == "reboot":
+                self.bank.reboot(self.bank.servos[f.servo_id])
             elif f.kind == "error":
                 self.bank.raise_alarm(self.bank.servos[f.servo_id], f.bit)
             elif f.kind == "close" and self.bus_server is not None:

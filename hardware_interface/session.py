@@ -27,6 +27,7 @@ import signal
 import threading
 import time
 
+from hardware_interface import realtime
 from hardware_interface.errors import RunInterrupted
 
 CATCHABLE_TERMINATING = tuple(getattr(signal, name) for name in (
@@ -100,8 +101,12 @@ class ArmSession:
         self.unacknowledged: list[int] = []
         """IDs whose torque-off write got no acknowledgement."""
         self.closed = False
+        self._frozen = False
 
     def __enter__(self) -> "ArmSession":
+        if not self._frozen:  # no full collector pass while energized (hardware_interface.realtime)
+            realtime.freeze()
+            self._frozen = True
         if self.signals is not None:
             self.signals.defer()
             self.bus.checkpoint = self.signals.checkpoint
@@ -120,4 +125,7 @@ class ArmSession:
         finally:
             self.torque_off_monotonic = time.monotonic()
             self.closed = True
+            if self._frozen:
+                self._frozen = False
+                realtime.thaw()
         return False
