@@ -69,7 +69,8 @@ X_BOUND = at_most(1.3, "x", "issue 21: six X-series servos, Sync Read and Fast S
 RATE_STEPS_MS = (4.0, 3.5, 3.2, 3.0, 2.8, 2.6, 2.45)
 SETTLE_AFTER_TRIP_S = 4.0
 """s the unpowered arm takes to fold and come to rest (the emulated arm hangs from joint 2 within about 4 s), so the
-next move to start begins from rest, not mid-fall."""
+next move to start begins from rest, not mid-fall (a move that starts mid-fall near joint 2's limit trips its joint
+guard)."""
 EMULATOR = """
 import signal, sys, time
 from diagrams.scenario import load_scenario
@@ -124,6 +125,7 @@ def start_emulator(overrides=()) -> tuple[subprocess.Popen, str, str, str]:
     emu = subprocess.Popen([sys.executable, "-c", EMULATOR, SCENARIO, *overrides], stdout=subprocess.PIPE, text=True,
                            cwd=REPO)
     bus, usb, sysfs = emu.stdout.readline().split()
+    time.sleep(SETTLE_AFTER_TRIP_S)  # the unpowered arm folds from its start pose: the first start-up finds it at rest
     return emu, bus, usb, sysfs
 
 

@@ -5,6 +5,8 @@
 | ``drop:P`` | each byte the servos send is lost with probability P |
 | ``corrupt:P`` | each byte the servos send has random bits flipped with probability P |
 | ``silent:ID@T`` | servo ID stops answering from T seconds on |
+| ``reboot:ID@T`` | servo ID browns out and restarts at T: its EEPROM kept, its RAM at power-up values (torque off, on
+  Protocol 1.0 torque control mode off) |
 | ``error:ID:BIT@T`` | servo ID latches error BIT (``overload``, ``overheating``, ...) at T; overload and overheating
   (the factory shutdown mask) set its torque limit to 0; on Protocol 2.0 servos BIT is a Hardware Error Status bit
   (``overload``, ``overheating``, ``electrical_shock``, ``input_voltage``, ``motor_encoder``), set with the alert
@@ -29,7 +31,7 @@ from models.errors import IdseError
 
 BITS = tuple(dict.fromkeys((*ERROR_BITS, *HARDWARE_ERROR_BITS.values())))
 """Error bits of either protocol: Protocol 1.0 status error bits, Protocol 2.0 hardware error bits."""
-FAULT_HELP = ("drop:P, corrupt:P (fraction of bytes), silent:ID@T, error:ID:BIT@T (BIT one of "
+FAULT_HELP = ("drop:P, corrupt:P (fraction of bytes), silent:ID@T, reboot:ID@T, error:ID:BIT@T (BIT one of "
               + ", ".join(BITS) + "), close@T, imu-loss:P (fraction of frames), camera-close@T, "
               "camera-freeze@T, camera-cover@T, mocap-stop@T, mocap-lost@T; T in s")
 CAMERA_FAULTS = ("camera-close", "camera-freeze", "camera-cover")
@@ -72,7 +74,7 @@ def parse_fault(spec: str) -> Fault:
         if p > 1:
             raise IdseError(f"--fault {spec}: the fraction P must lie in 0..1, got {rest}")
         return Fault(kind, probability=p)
-    if kind == "silent":
+    if kind in ("silent", "reboot"):
         return Fault(kind, servo_id=_number(rest, spec, "the servo ID", int), at_s=at)
     if kind == "error":
         sid, _, bit = rest.partition(":")

@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 from hardware_interface import protocol as P
 from models import control_table2 as ct2
 from models.control_table import (
+    EEPROM_END,
     FIRMWARE_VERSION,
     TABLE_SIZE,
     error_byte,
@@ -172,6 +173,21 @@ class ServoBank:
             if servo.get("shutdown") & mask:
                 servo.set("torque_limit", 0)
                 self._sync_firmware(servo)
+
+    def reboot(self, servo: EmulatedServo) -> None:
+        """A brown-out and restart (the fault ``reboot``): the EEPROM kept, the RAM at its power-up values (torque
+        off, position mode, Torque Limit = Max Torque, goal torque 0), no alarm; Goal Position the present one
+        (ASSUMED, as a servo powers up holding still)."""
+        with self.lock:
+            eeprom = bytes(servo.table[:EEPROM_END])
+            position = servo.get("present_position")
+            servo.table[:] = initial_table(servo.model, servo.get("id"), servo.get("baud_rate"),
+                                           servo.get("return_delay_time"))
+            servo.table[:EEPROM_END] = eeprom
+            servo.set("torque_limit", servo.get("max_torque"))
+            servo.set("goal_position", position)
+            servo.alarm, servo.pending, servo.saturated_since = 0, None, None
+            self._apply(servo, {"goal_position", "goal_torque", *_FIRMWARE_KEYS})
 
     # --- instructions ---------------------------------------------------------------------------------------
 

@@ -241,6 +241,11 @@ class ServoBank2(ServoBank):
             return
         self.physics.configure(servo.joint, **{f: servo.get(r) for f, r in zip(FIRMWARE_FIELDS, _FIRMWARE_KEYS)})
 
+    def reboot(self, servo: EmulatedServo) -> None:
+        """A brown-out and restart (the fault ``reboot``): as a REBOOT instruction leaves the servo."""
+        with self.lock:
+            self._reboot(servo)
+
     def _reboot(self, servo: EmulatedServo) -> None:
         """REBOOT: the error cleared, RAM back to its defaults (EEPROM kept), torque off."""
         eeprom = bytes(servo.table[:ct2.EEPROM_END])

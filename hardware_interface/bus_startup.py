@@ -161,7 +161,7 @@ def start_servos(bus, layout: ServoLayout, command_mode: str, firmware_registers
                                       current_fraction=0.9 if checks is None else
                                       checks.settings.current_limit_fraction)
         if checks is not None:
-            checks.bus_cycle(bus, layout)
+            checks.bus_cycle(bus, layout, command_mode)
         m = read_measurement(bus, layout)
         if move is not None:
             move(bus)

@@ -24,7 +24,7 @@ import numpy as np
 from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
 
 from hardware_interface.errors import BusTimeout, ChecksumError, PortGone, ServoError
-from hardware_interface.read_timing import read_wire_time_s, sample_offsets_s
+from hardware_interface.read_timing import read_blocks, read_wire_time_s, sample_offsets_s
 from hardware_interface.safety import Guards, HardwareSettings, Trip, WallClock, Watchdog
 from models import control_table as ct
 from models.configurations import locked_angle
@@ -187,6 +187,38 @@ def read_request(layout: ServoLayout, current: bool = True) -> dict[int, list[st
     return {sid: layout.table(sid).loop_names(current and sid in layout.ids) for sid in layout.powered}
 
 
+def loop_read_requests(layout: ServoLayout, current: bool, command_mode: str) -> list[dict[int, list[str]]]:
+    """The loop's read requests cycle after cycle: ``read_request``, and in a current-mode run each servo's mode
+    register where it can change while torque is on (Protocol 1.0: torque control mode, 70, RAM). Next to the block
+    (after the current register, 68-69) it is read every cycle; elsewhere it would stretch the block from 8 to 35
+    bytes, 1.6 ms for six servos at 1 Mbps, so each cycle reads it of one of those servos in turn. Returns the first
+    cycle's request (every servo's mode: the hand-over to torque mode is confirmed at once), then the turns (the
+    list repeats from its second entry); one request when nothing turns."""
+    request = read_request(layout, current)
+    checked = [sid for sid in layout.ids if layout.table(sid).mode_check is not None] \
+        if command_mode == "current" else []
+    if not checked:
+        return [request]
+
+    def with_mode(ids) -> dict[int, list[str]]:
+        return {sid: [*names, layout.table(sid).mode_check[0]] if sid in ids else names
+                for sid, names in request.items()}
+
+    tables = {sid: layout.table(sid) for sid in request}
+    length = {sid: block[2] for sid, block in zip(request, read_blocks(request, tables))}
+    extended = {sid: block[2] for sid, block in zip(request, read_blocks(with_mode(checked), tables))}
+    always = [sid for sid in checked if extended[sid] - length[sid] <= 1]
+    turns = [sid for sid in checked if sid not in always]
+    return [with_mode(checked)] + [with_mode([*always, sid]) for sid in turns] if turns else [with_mode(checked)]
+
+
+def longest_request(requests: list[dict[int, list[str]]], layout: ServoLayout) -> dict[int, list[str]]:
+    """Of ``loop_read_requests``' turns (the first cycle's apart), the one with the most status bytes: what the
+    start-up's bus-cycle measurement reads, as the loop's cycle at its longest (the first cycle is a one-off)."""
+    turns = requests[1:] or requests
+    return max(turns, key=lambda r: read_wire_time_s(r, 1e6, layout))
+
+
 class _Stopped(Exception):
     """Leaves a cycle that has stopped the run (its trip is set, torque is off)."""
 
@@ -229,19 +261,13 @@ class ServoBusSystem(LeafSystem):
         self.last_command = np.full(n, np.nan)
         """``arm.command`` (SI) of the latest cycle's SYNC_WRITE, NaN before the first (the log's ``cmd_*``)."""
         self.held_goal = layout.goals_raw(layout.held)
-        self._request = read_request(layout, settings.read_current)
-        self._mode_ids = [sid for sid in layout.ids if layout.table(sid).mode_check is not None] \
-            if command_mode == "current" else []
-        """Servos whose torque control mode (P1: 70) is read back every cycle: in current mode, torque mode must be on
-        (confirmed from the first cycle, the hand-over's included, which writes it before its BULK_READ)."""
-        for sid in self._mode_ids:
-            self._request[sid] = [*self._request[sid], layout.table(sid).mode_check[0]]
-        self._fast = bool(getattr(bus, "fast_ids", None)) and set(self._request) <= set(bus.fast_ids)
-        self._read_wire_s = read_wire_time_s(self._request, getattr(bus, "baud", 1_000_000), layout, self._fast)
-        self.sample_offsets_s = sample_offsets_s(layout, self._request, getattr(bus, "baud", 1_000_000), {},
-                                                 self._fast)
-        """s after each cycle's start at which each active joint was measured (``set_return_delays``)."""
-        """s on the wire of the status packets one BULK_READ of ``_request`` returns (fixed: computed once)."""
+        self._requests = loop_read_requests(layout, settings.read_current, command_mode)
+        """The cycles' read requests in turn (``loop_read_requests``): in current mode torque mode must stay on, read
+        back from the first cycle (the hand-over's, which writes it before its BULK_READ) on."""
+        self._turn = 0
+        """Index in ``_requests`` of the next cycle's read (the next after each valid read)."""
+        self._request = self._requests[0]
+        self._timing_of_reads({})
         self._wall0: float | None = None
         self._last_valid_wall = 0.0
         self._last_start: float | None = None
@@ -275,11 +301,21 @@ class ServoBusSystem(LeafSystem):
         """Each powered servo's return delay in s (read at start-up, ``bus_startup.return_delays_s``): their sum
         stretches each read's timeout, and they place each joint's measurement in time (``sample_offsets_s``)."""
         self.return_delay_s = float(sum(delays.get(sid, 0.0) for sid in self._request))
+        self._timing_of_reads(delays)
+
+    def _timing_of_reads(self, delays: dict[int, float]) -> None:
+        """Each read request's status bytes on the wire, and each joint's sample offset: their mean over the turns
+        (the first cycle's apart), which differ by the mode register of one servo (at most 0.27 ms at 1 Mbps)."""
         baud = getattr(self.bus, "baud", 1_000_000)
         fast_ids = getattr(self.bus, "fast_ids", None)  # start-up may have turned Fast Sync Read on since built
         self._fast = bool(fast_ids) and set(self._request) <= set(fast_ids)
-        self._read_wire_s = read_wire_time_s(self._request, baud, self.layout, self._fast)
-        self.sample_offsets_s = sample_offsets_s(self.layout, self._request, baud, delays, self._fast)
+        self._wires_s = [read_wire_time_s(r, baud, self.layout, self._fast) for r in self._requests]
+        """s on the wire of the status packets one BULK_READ of each of ``_requests`` returns."""
+        self._read_wire_s = self._wires_s[self._turn]
+        turns = self._requests[1:] or self._requests
+        self.sample_offsets_s = np.mean([sample_offsets_s(self.layout, r, baud, delays, self._fast) for r in turns],
+                                        axis=0)
+        """s after each cycle's start at which each active joint was measured (``set_return_delays``)."""
 
     def enter_torque_mode_after_first_cycle(self, ids) -> None:
         """Switch ``ids`` into torque mode right after the first cycle's goal torques are written (the hand-over
@@ -347,13 +383,14 @@ class ServoBusSystem(LeafSystem):
         saved = bus.retries, getattr(port, "timeout_ms", None)
         bus.retries = 0
         budget = self.settings.cycle_budget * self.period_s
+        self._read_wire_s = self._wires_s[self._turn]
         if saved[1] is not None:
             port.timeout_ms = 1000.0 * self.read_margin_s(time.monotonic() - start)
         try:
             for attempt in range(self.settings.retries + 1):
                 t0 = time.monotonic()
                 try:
-                    return bus.bulk_read(self._request)
+                    return bus.bulk_read(self._requests[self._turn])
                 except (BusTimeout, ChecksumError):
                     if hasattr(bus, "discard_late_answers"):  # else the next read may take them for its own
                         bus.discard_late_answers()
@@ -367,6 +404,15 @@ class ServoBusSystem(LeafSystem):
             bus.retries = saved[0]
             if saved[1] is not None:
                 port.timeout_ms = saved[1]
+
+    def _left_torque_mode(self, raw: dict) -> list[int]:
+        """The servos whose mode register this cycle read back, and not as torque mode."""
+        off = []
+        for sid, names in self._requests[self._turn].items():
+            check = self.layout.table(sid).mode_check
+            if check is not None and check[0] in names and raw[sid][check[0]] != check[1]:
+                off.append(sid)
+        return off
 
     def _stats(self) -> tuple[int, int, int]:
         s = self.bus.stats
@@ -422,8 +468,8 @@ class ServoBusSystem(LeafSystem):
                 raw = self._bulk_read(start)
                 measurement = measurement_from_raw(self.layout, raw)
                 read_s = time.monotonic() - start - write_s
-                off = [sid for sid in self._mode_ids if raw[sid][self.layout.table(sid).mode_check[0]]
-                       != self.layout.table(sid).mode_check[1]]
+                off = self._left_torque_mode(raw)
+                self._turn = self._turn % (len(self._requests) - 1) + 1 if len(self._requests) > 1 else 0
                 if off:
                     status = self._stop(Trip("torque_mode", f"servo(s) {', '.join(map(str, off))} read torque "
                                                             "control mode 0 in a current-mode run", t))

@@ -54,12 +54,13 @@ class StartupChecks:
         if getattr(bus, "protocol", 1) == 2 and self.settings.fast_sync_read:
             self.fast_lacking = bus.use_fast_sync_read(layout.powered)
 
-    def bus_cycle(self, bus, layout) -> None:
+    def bus_cycle(self, bus, layout, command_mode: str) -> None:
         """A few cycles as the loop runs them (goals of every powered servo at its present position, the loop's
-        BULK_READ), refused when the median does not fit in the cycle budget of the period."""
-        from hardware_interface.bus_system import read_request
+        BULK_READ at its longest, ``bus_system.longest_request``), refused when the median does not fit in the cycle
+        budget of the period."""
+        from hardware_interface.bus_system import longest_request, loop_read_requests
 
-        request = read_request(layout, self.settings.read_current)
+        request = longest_request(loop_read_requests(layout, self.settings.read_current, command_mode), layout)
         if self.usb is not None and hasattr(bus, "set_usb_latency"):  # each read's timeout allows the adapter's timer
             bus.set_usb_latency(self.usb.ms)
         delays = sum(bus.read(sid, "return_delay_time") * layout.table(sid).return_delay_s_per_unit for sid in request)

@@ -162,11 +162,11 @@ def _configuration(bus, params, settings, ids, report: CheckReport) -> None:
         report.add("configuration", True, f"servo(s) {', '.join(map(str, clean))}: {detail}")
 
 
-def _cycle(bus, layout, settings, period_s: float, report: CheckReport) -> None:
+def _cycle(bus, layout, settings, period_s: float, command_mode, report: CheckReport) -> None:
     from hardware_interface.bus_cycle import measure_cycle, present_goals
-    from hardware_interface.bus_system import read_request
+    from hardware_interface.bus_system import longest_request, loop_read_requests
 
-    request = read_request(layout, settings.read_current)
+    request = longest_request(loop_read_requests(layout, settings.read_current, command_mode), layout)
     if bus.protocol == 2 and settings.fast_sync_read:
         bus.use_fast_sync_read(layout.powered)
     delays = sum(bus.read(sid, "return_delay_time") * layout.table(sid).return_delay_s_per_unit for sid in request)
@@ -265,6 +265,7 @@ def check_hardware(scenario, port: str, baud: int, imu_port: str | None = None, 
     from hardware_interface.usb_latency import check_usb_latency
     from models.configurations import load_parameters
     from models.parameters import require_servos
+    from systems.controllers import CONTROLLER_SCHEMES
 
     settings = scenario.hardware
     params = load_parameters(scenario.config, scenario.params_file or None)
@@ -286,7 +287,9 @@ def check_hardware(scenario, port: str, baud: int, imu_port: str | None = None, 
             good = _servos(bus, layout, report, baud)
             _configuration(bus, params, settings, good, report)
             if set(good) == set(layout.all_ids):
-                _cycle(bus, layout, settings, scenario.instrumentation.bus.period_s, report)
+                scheme = CONTROLLER_SCHEMES.get(scenario.controller.scheme)
+                _cycle(bus, layout, settings, scenario.instrumentation.bus.period_s,
+                       getattr(scheme, "command_mode", None), report)
                 if plan is not None:
                     _pose_and_move(bus, _RunLike(scenario, params, plan, layout), report)
             else:

@@ -212,3 +212,22 @@ def test_torque_mode_drives_the_goal_current_and_switching_modes_keeps_answering
         assert bus.read(3, "torque_control_mode_enable") == 0
     # The firmware's current loop sets V = R i + Ke N w: the motor current is the goal (to the register's 4.5 mA).
     assert current == pytest.approx(-0.45, abs=0.0045)
+
+
+def test_a_rebooted_servo_keeps_its_eeprom_and_comes_back_limp_in_position_mode(emulator_factory):  # noqa: F811
+    emu = emulator_factory(faults=["reboot:3@0.1"])
+    with DynamixelBus(emu.ports.bus, timeout_s=0.5) as bus:
+        bus.write(3, "max_torque", 800)  # EEPROM (14)
+        bus.write(3, "torque_limit", 300)  # RAM (34)
+        bus.set_torque([3], True)
+        bus.set_torque_mode(3, True)
+        bus.write(3, "goal_torque", 100)
+        emu.advance(0.05)
+        before = bus.read(3, "torque_enable"), bus.read(3, "torque_control_mode_enable")
+        emu.advance(0.1)
+        after = {name: bus.read(3, name) for name in ("torque_enable", "torque_control_mode_enable", "goal_torque",
+                                                      "max_torque", "torque_limit")}
+    assert before == (1, 1)
+    # e-manual: RAM at power-up: torque off, position mode, goal torque 0, Torque Limit = Max Torque (EEPROM kept).
+    assert after == {"torque_enable": 0, "torque_control_mode_enable": 0, "goal_torque": 0, "max_torque": 800,
+                     "torque_limit": 800}

@@ -188,6 +188,27 @@ def test_servo_fault_mid_run_turns_torque_off_within_three_bus_periods(tmp_path,
     assert summary["status"] == "stopped" and summary["stopped_by"]["kind"] == kind
 
 
+def test_a_servo_that_reboots_mid_run_in_torque_mode_stops_it_within_three_bus_periods(tmp_path):
+    # Without the current register each cycle reads one servo's torque control mode (two servos: each every other
+    # cycle); the rebooted servo comes back in position mode with torque off, which the loop must not run on.
+    armed = []
+
+    def act(e):  # mid-loop, torque on: armed, then the reboot
+        armed.append(True)
+        _timed("reboot:3")(e)
+
+    def mark(e):  # the reboot has happened: its torque is off
+        return bool(armed) and not e.bank.servos[3].get("torque_enable")
+
+    sets = ["controller.scheme=computed_torque", "hardware.read_current=false"]
+    code, err, onset, watch, emu = _run_with_fault(tmp_path, act, mark, overrides=sets, tolerant=False)
+    assert code == 1, err
+    first = read_json(tmp_path / "faults.json")["faults"][0]
+    assert first["kind"] == "torque_mode" and "3" in first["detail"], first
+    _assert_torque_off_within_three_periods(tmp_path, onset, watch.off_at)
+    _assert_log_intact_up_to(tmp_path, first["t"])
+
+
 @pytest.mark.parametrize("what", ["drop", pytest.param("corrupt", marks=pytest.mark.slow)])
 def test_heavy_byte_loss_mid_run_trips_the_watchdog_within_three_bus_periods(tmp_path, what):
     def act(e):

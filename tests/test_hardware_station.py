@@ -175,3 +175,32 @@ def test_rows_are_on_disk_as_soon_as_they_are_appended(tmp_path):
     rows.append((0.01, float("nan")))
     assert (tmp_path / "rows.csv").read_text().splitlines() == ["t,x", "0,1.5", "0.01,nan"]  # before close
     rows.close()
+
+
+def _blocks(request, layout):
+    from hardware_interface.read_timing import read_blocks
+
+    return {sid: (address, length) for sid, address, length in
+            read_blocks(request, {sid: layout.table(sid) for sid in request})}
+
+
+def test_a_current_mode_loop_reads_every_torque_mode_first_then_one_servo_a_cycle_without_the_current_register():
+    from hardware_interface.bus_system import longest_request, loop_read_requests
+
+    params = load_parameters("spatial6")
+    layout = servo_layout(params, active_joint_names(params))
+    requests = loop_read_requests(layout, False, "current")
+    # e-manual (MX-64/106 T): present position at 36, present temperature at 43, torque control mode enable at 70.
+    status, with_mode = (36, 43 - 36 + 1), (36, 70 - 36 + 1)
+    assert _blocks(requests[0], layout) == {sid: with_mode for sid in layout.ids}
+    turns = [_blocks(r, layout) for r in requests[1:]]
+    assert len(turns) == len(layout.ids) == 6
+    for sid, blocks in zip(layout.ids, turns):  # one servo's mode a cycle, each servo once a turn
+        assert blocks == {s: with_mode if s == sid else status for s in layout.ids}
+    assert _blocks(longest_request(requests, layout), layout) in turns
+    # With the current register (68-69) the mode (70) costs one byte: every servo, every cycle.
+    with_current = loop_read_requests(layout, True, "current")
+    assert len(with_current) == 1 and _blocks(with_current[0], layout) == {sid: with_mode for sid in layout.ids}
+    # Position mode reads no mode register.
+    position = loop_read_requests(layout, False, "position")
+    assert len(position) == 1 and _blocks(position[0], layout) == {sid: status for sid in layout.ids}

@@ -173,6 +173,28 @@ def test_torque_mode_is_entered_goal_torque_first_confirmed_each_cycle_and_left_
     assert modes == {1: 0, 3: 0}
 
 
+def test_without_the_current_register_the_loop_reads_both_torque_modes_first_then_one_servos_a_cycle(tmp_path):
+    sets = ["controller.scheme=computed_torque", "hardware.read_current=false"]
+    emu = _emulator(factory_eeprom=False, overrides=sets)
+    log = PacketLog(emu)
+    try:
+        result = _run(emu, tmp_path / "run", sets=sets)
+    finally:
+        emu.stop()
+    assert result.returncode == 0, result.stderr
+    on = next(k for k, (_, c, _, p) in enumerate(log.packets) if c == P.SYNC_WRITE and p[:2] == bytes([70, 1]))
+    loop = [p for _, c, _, p in log.packets[on:] if c == P.BULK_READ]
+    # Blocks (length, id, address): from 36, 35 bytes reach torque control mode (70), 8 end at present temperature.
+    assert bytes([35, 1, 36]) in loop[0] and bytes([35, 3, 36]) in loop[0]  # the hand-over's cycle: both modes
+    # Then one servo's mode a cycle, in turn: consecutive cycles differ (a retried read repeats its cycle's request).
+    turns = [p for k, p in enumerate(loop[1:]) if p != loop[k]]
+    assert len(turns) > 10
+    for k, p in enumerate(turns):
+        checked = [sid for sid in (1, 3) if bytes([35, sid, 36]) in p]
+        unchecked = [sid for sid in (1, 3) if bytes([8, sid, 36]) in p]
+        assert len(checked) == 1 and unchecked == [4 - checked[0]], (k, p.hex())
+
+
 def test_a_write_of_the_low_byte_alone_changes_that_byte_and_keeps_the_high_one(emulator_factory):  # noqa: F811
     from hardware_interface.dynamixel_bus import DynamixelBus
 
