@@ -159,6 +159,30 @@ def test_momentum_stays_zero_under_the_torque_source_to_the_built_in_arms_tolera
     assert np.abs(log.data()[0] - want).max() <= 1e-15
 
 
+def test_identify_recovers_the_viscous_friction_of_a_joint_without_a_servo_from_its_logged_torques(arm, tmp_path):
+    """A simulation of the arm with the elbow's viscous friction at a value chosen here (0.08 N m s/rad, the model
+    has none), replayed from its logged commands (the shoulder's goal positions, the elbow's torques in N m): the
+    fit recovers the chosen value and its interval holds it; the written parameter file keeps the elbow servo-less."""
+    folder, scenario, _ = arm
+    true = yaml.safe_load((folder / "arm.params.yaml").read_text())
+    true["joints"]["elbow"]["viscous_friction"] = 0.08
+    (tmp_path / "true.params.yaml").write_text(yaml.safe_dump(true))
+    (tmp_path / "two.urdf").write_text((folder / "two.urdf").read_text())
+    run = tmp_path / "run"
+    sim = call_idse("simulate", str(scenario), "--out", str(run), "--quiet", *_sets(
+        *QUICK, *GAINS, "duration_s=2", "settle_s=0.5", f"params_file={tmp_path / 'true.params.yaml'}"))
+    assert sim.returncode == 0, sim.stderr
+    fit = call_idse("identify", str(run), "--params", str(folder / "arm.params.yaml"), "--fit",
+                    "joints.elbow.viscous_friction", "--params-out", str(tmp_path / "ident.yaml"), "--quiet")
+    assert fit.returncode == 0, fit.stderr
+    report = json.loads((tmp_path / "ident_identify" / "identify.json").read_text())
+    (elbow,) = report["parameters"]
+    lo, hi = elbow["interval_95"]
+    assert elbow["estimate"] == pytest.approx(0.08, rel=0.01) and lo <= 0.08 <= hi, elbow
+    written = yaml.safe_load((tmp_path / "ident.yaml").read_text())["joints"]["elbow"]
+    assert written["servo"] == "none" and written["viscous_friction"] == pytest.approx(elbow["estimate"])
+
+
 def test_a_parameter_file_with_no_servo_at_all_simulates(arm, tmp_path):
     folder, scenario, _ = arm
     params = yaml.safe_load((folder / "arm.params.yaml").read_text())

@@ -64,10 +64,8 @@ class Replay:
     def __init__(self, run: RunData, params: ArmParameters, delays: dict[str, int], smooth: bool = False) -> None:
         from models.parameters import torque_source_joints
 
-        unservoed = torque_source_joints(params, run.joints)
-        if unservoed:
-            raise IdseError(f"joint '{unservoed[0]}' of {run.name} has no servo (an ideal torque source): idse "
-                            "identify replays runs of arms with a servo on every active joint")
+        unservoed = set(torque_source_joints(params, run.joints))  # driven by their logged torques (N m)
+        self._servoed = [k for k, j in enumerate(run.joints) if j not in unservoed]
         self.run, self.params, self.smooth = run, params, smooth
         self.scenario = replay_scenario(run.scenario, delays, float(run.t[-1]))
         registers = run.firmware_registers
@@ -93,7 +91,7 @@ class Replay:
         self._built_viscous = {j: params.joints[j].viscous_friction for j in run.joints}
         from systems.motor import servos_for_joints
 
-        self.servos = servos_for_joints(params, run.joints)
+        self.servos = servos_for_joints(params, [run.joints[k] for k in self._servoed])
 
     def simulate(self, params: ArmParameters) -> Prediction:
         """Replay the run with the context parameters of ``params`` (same structure as the build)."""
@@ -145,7 +143,7 @@ class Replay:
             visc = params.joints[j].viscous_friction
             plant.GetJointByName(j).SetDamping(pctx, self._built_damping[j] - self._built_viscous[j] + visc)
         source = self.station.friction_source
-        value = friction_values(params, self.run.joints).ravel()
+        value = friction_values(params, [self.run.joints[k] for k in self._servoed]).ravel()  # the servos' own
         source.get_mutable_source_value(source.GetMyMutableContextFromRoot(root)).SetFromVector(value)
 
     def _base_velocity(self, pctx, base0: np.ndarray, qd0: np.ndarray) -> np.ndarray:
@@ -185,7 +183,8 @@ class Replay:
         load = -plant.CalcGravityGeneralizedForces(pctx)[h.joint_v]
         regs = [ServoRegisters(p_gain=int(p), i_gain=int(i), d_gain=int(d))
                 for p, i, d in self.run.firmware_registers]
-        state = holding_state(self.servos, regs, q0, self.run.commands[0], load)
+        k = self._servoed
+        state = holding_state(self.servos, regs, q0[k], self.run.commands[0][k], load[k])
         servos = self.diagram.GetSubsystemByName("servos")
         servos.GetMyMutableContextFromRoot(root).SetDiscreteState(state)
 

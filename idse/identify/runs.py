@@ -94,6 +94,7 @@ def read_run(path: str | Path, params_file: str | None = None) -> RunData:
     from diagrams.scenario import load_scenario
     from idse.analysis.metrics import read_run_folder
     from models.configurations import load_parameters
+    from models.parameters import torque_source_joints
 
     p = Path(path)
     folder = read_run_folder(p)
@@ -128,10 +129,12 @@ def read_run(path: str | Path, params_file: str | None = None) -> RunData:
         if not np.isfinite(log[f"q_{j}"][0]):
             raise IdseError(f"{p}: q_{j} is not finite in the first row: the start state is unknown")
     command_mode = command_mode_of(scenario, len(joints))
-    registers = firmware_registers_of(folder.summary, joints) if command_mode == "position" else None
+    unservoed = set(torque_source_joints(params, joints))  # their commands are torques: no firmware to replay
+    servoed = [j for j in joints if j not in unservoed]
+    registers = firmware_registers_of(folder.summary, servoed) if command_mode == "position" else None
     if command_mode == "position" and registers is None:
         raise IdseError(f"{p}: summary.json gives no firmware registers (firmware_registers or servo_registers) of "
-                        f"{', '.join(joints)}: the servos' PID cannot be replayed")
+                        f"{', '.join(servoed)}: the servos' PID cannot be replayed")
     offsets = (folder.summary.get("simulation") or {}).get("sample_offsets_s") or {} if kind == "hardware" else {}
     return RunData(name=p.name or str(p), path=str(p), scenario=scenario, params=params, log=log,
                    summary=folder.summary, kind=kind, joints=joints, command_mode=command_mode,
