@@ -45,6 +45,9 @@ from models.errors import IdseError
 MAX_LINE = 8192
 MAX_PART_BYTES = 32 * 1024 * 1024
 """A part larger than this is not a camera frame."""
+READER_FIRST_S = 0.25
+"""s the caller waits beyond ``timeout_s`` before its own "no frame" verdict, so that when the stream went silent the
+reader thread's timeout, which names that cause ("stalled"), is reported (a loaded machine may run that thread late)."""
 BAD_FRAMES_IN_A_ROW = 10
 """Consecutive undecodable parts that end the stream."""
 STAMP_WINDOW_S = 10.0
@@ -316,7 +319,8 @@ class StreamSource(FrameSource):
         while True:
             with self._cond:
                 self._cond.wait_for(lambda: self.error is not None or self._stop.is_set() or (
-                    self._newest is not None and self._newest[0] > self._handed), timeout=self.timeout_s)
+                    self._newest is not None and self._newest[0] > self._handed),
+                    timeout=self.timeout_s + READER_FIRST_S)
                 if self._newest is not None and self._newest[0] > self._handed:
                     seq, body, t = self._newest
                     self._handed = seq
