@@ -63,10 +63,11 @@ def _both_run(tmp_path, name: str, overrides=()):
     return out
 
 
-@pytest.mark.slow  # MARGINAL: joint 1 measures 0.45-0.97 ms (joint 3 0.1-0.3 ms) with the helpers' 0.3 s stationary
-# window, and about 1.1 ms on both with the scenario's 1 s window: the lag grows with the time the servos held still
-# before the loop, which points at the firmware state the window leaves (hold_sim_firmware) rather than the time
-# base. Out of the default suite until that is found; run it with -m slow (issue 17 item 8 stays open).
+@pytest.mark.slow  # FAILS OFTEN: joint 1 measures 0.5-1.3 ms from run to run (joint 3 0.1-0.3 ms) with the helpers'
+# 0.3 s stationary window. Not the firmware integral the window leaves: with I = 0 on both sides joint 1 still leads
+# by 0.84-0.98 ms and joint 3 lags by 0.3-0.5 ms. Found so far: the emulator samples every servo of a BULK_READ when
+# it reads the request (no instruction wire time, all servos at one instant), while the run places joint 3 0.4 ms
+# after joint 1 (sample_offsets_s); joint 1's lead is not explained. Out of the default suite; issue 17 item 8 open.
 def test_a_same_model_both_run_has_its_two_series_within_a_tenth_of_a_bus_period(tmp_path):
     out = _both_run(tmp_path, "aligned")
     for joint in ("joint1", "joint3"):
