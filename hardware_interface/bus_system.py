@@ -170,14 +170,22 @@ def measurement_from_raw(layout: ServoLayout, data: dict) -> Measurement:
     return m
 
 
-def guard_current(layout: ServoLayout, m: Measurement) -> np.ndarray:
+def current_mask(layout: ServoLayout) -> np.ndarray:
+    """True for each active joint whose servo has a current register (``guard_current``'s ``has``)."""
+    return np.array([layout.has_current(sid) for sid in layout.ids], dtype=bool)
+
+
+def guard_current(layout: ServoLayout, m: Measurement, has: np.ndarray | None = None) -> np.ndarray:
     """A, what the current guard compares with its limit: the current register on servos that have one (MX-64,
     MX-106; 0, the guard off, when ``hardware.read_current`` is false), and on servos without one (MX-28) the
     present load times the stall current instead of nothing: the load is the PWM duty, so this is the current of a
-    stalled motor at that duty, which overstates the current while the joint moves and never understates it."""
-    has = np.array([layout.has_current(sid) for sid in layout.ids], dtype=bool)
+    stalled motor at that duty, which overstates the current while the joint moves and never understates it.
+    ``has``: ``current_mask(layout)``, when the caller keeps it (the loop, every cycle)."""
+    has = current_mask(layout) if has is None else has
     estimate = np.asarray(m.load, dtype=float) * np.asarray(layout.stall_current, dtype=float)
-    return np.nan_to_num(np.where(has, m.current, estimate))
+    out = np.where(has, np.asarray(m.current, dtype=float), estimate)
+    out[np.isnan(out)] = 0.0
+    return out
 
 
 def read_request(layout: ServoLayout, current: bool = True) -> dict[int, list[str]]:
@@ -268,6 +276,7 @@ class ServoBusSystem(LeafSystem):
         """Index in ``_requests`` of the next cycle's read (the next after each valid read)."""
         self._request = self._requests[0]
         self._timing_of_reads({})
+        self._has_current = current_mask(layout)
         self._wall0: float | None = None
         self._last_valid_wall = 0.0
         self._last_start: float | None = None
@@ -499,7 +508,8 @@ class ServoBusSystem(LeafSystem):
             discrete_state.set_value(self._q, measurement.q)
             discrete_state.set_value(self._qd, measurement.qd)
             discrete_state.set_value(self._i, measurement.current)
-            trip = self.guards.check(t, measurement.q, measurement.qd, guard_current(self.layout, measurement))
+            trip = self.guards.check(t, measurement.q, measurement.qd,
+                                     guard_current(self.layout, measurement, self._has_current))
             if trip is not None and self.trip is None:
                 status = self._stop(trip)
         aux[3], aux[4] = self.watchdog.missed, self.watchdog.total_missed

@@ -344,6 +344,10 @@ class ComputedTorque(ControllerPorts):
                               if current_limit is None else _vector("current_limit", current_limit, n))
         self.current_limit[[s is None for s in servos]] = np.inf
         nv = self._plant.num_velocities()
+        b, m = handles.base_v, handles.joint_v
+        self._bb, self._bm, self._mb, self._mm = np.ix_(b, b), np.ix_(b, m), np.ix_(m, b), np.ix_(m, m)
+        """Index grids of the mass matrix's base and joint blocks (built once: the loop calls ``joint_torque`` every
+        period)."""
         self._damping = np.zeros(nv)
         for j, name in enumerate(handles.joint_names):
             self._damping[handles.joint_v[j]] = params.joints[name].viscous_friction
@@ -365,18 +369,15 @@ class ComputedTorque(ControllerPorts):
         plant.SetPositions(ctx, h.positions(np.zeros(3) if base_state is None else base_state[:3], q))
         M = plant.CalcMassMatrix(ctx)
         b, m = h.base_v, h.joint_v
-        if base_state is None:
-            base_v = -np.linalg.solve(M[np.ix_(b, b)], M[np.ix_(b, m)] @ v)
-        else:
-            base_v = base_state[3:]
+        m_bb_inv, m_bm = np.linalg.inv(M[self._bb]), M[self._bm]
+        base_v = -m_bb_inv @ (m_bm @ v) if base_state is None else base_state[3:]
         vel = h.velocities(base_v, v)
         plant.SetVelocities(ctx, vel)
         bias = plant.CalcBiasTerm(ctx) - plant.CalcGravityGeneralizedForces(ctx) + self._damping * vel
         if self.base == "fixed":
-            return M[np.ix_(m, m)] @ a + bias[m]
-        gain = M[np.ix_(m, b)] @ np.linalg.inv(M[np.ix_(b, b)])
-        reduced = M[np.ix_(m, m)] - gain @ M[np.ix_(b, m)]
-        return reduced @ a + bias[m] - gain @ bias[b]
+            return M[self._mm] @ a + bias[m]
+        gain = M[self._mb] @ m_bb_inv
+        return (M[self._mm] - gain @ m_bm) @ a + bias[m] - gain @ bias[b]
 
     def _update(self, context, discrete_state) -> None:
         q = self.q_port.Eval(context)
