@@ -154,10 +154,12 @@ def _late_once_sync_read_server(master: int, late_s: float, stop: threading.Even
     return thread
 
 
-def test_the_next_read_after_a_timed_out_one_gets_its_own_answers_not_the_late_ones(pty_pair):
+def test_the_next_read_after_a_timed_out_one_gets_its_own_answers_not_the_late_ones():
     """A read that timed out may still be answered (a loaded PC, a slow adapter): those status packets carry the
     right IDs and lengths, so a read sent while they arrive would take them for its own, a cycle old. The bus
-    cycle lets the line fall quiet after a failed read."""
+    cycle lets the line fall quiet after a failed read. The first read gives up 5.2 ms in and its answers leave at
+    6.5 ms; a client the machine held up past 6.5 ms gets them in time, which tests nothing: that try is run again
+    (up to four tries)."""
     from hardware_interface.bus_system import ServoBusSystem, servo_layout
     from hardware_interface.safety import HardwareSettings
     from models.configurations import load_parameters
@@ -165,18 +167,28 @@ def test_the_next_read_after_a_timed_out_one_gets_its_own_answers_not_the_late_o
 
     params = load_parameters("case_study", str(REPO / "scenarios" / "params" / "xseries.yaml"))
     layout = servo_layout(params, list(params.joints))
-    master, path = pty_pair
-    stop = threading.Event()
-    thread = _late_once_sync_read_server(master, 0.0065, stop)  # the first read gives up 5.2 ms in
-    try:
-        with DynamixelBus(path, 1_000_000, timeout_s=0.002, retries=0, protocol=2) as bus:
-            bus.set_usb_latency(1)
-            system = ServoBusSystem(bus, layout, "current", 0.005, HardwareSettings(retries=0, bus_timeout_s=0.002),
-                                    120.0)
-            with pytest.raises(BusTimeout):
-                system._bulk_read(time.monotonic())
-            raw = system._bulk_read(time.monotonic())
-            assert {raw[sid]["present_position"] for sid in layout.ids} == {1002}
-    finally:
-        stop.set()
-        thread.join(1.0)
+    for _ in range(4):
+        master, slave = os.openpty()
+        tty.setraw(master)
+        tty.setraw(slave)
+        stop = threading.Event()
+        thread = _late_once_sync_read_server(master, 0.0065, stop)
+        try:
+            with DynamixelBus(os.ttyname(slave), 1_000_000, timeout_s=0.002, retries=0, protocol=2) as bus:
+                bus.set_usb_latency(1)
+                system = ServoBusSystem(bus, layout, "current", 0.005,
+                                        HardwareSettings(retries=0, bus_timeout_s=0.002), 120.0)
+                try:
+                    system._bulk_read(time.monotonic())
+                    continue  # answered in time: the client was held up past the late answers
+                except BusTimeout:
+                    pass
+                raw = system._bulk_read(time.monotonic())
+                assert {raw[sid]["present_position"] for sid in layout.ids} == {1002}
+                return
+        finally:
+            stop.set()
+            thread.join(1.0)
+            for fd in (master, slave):
+                os.close(fd)
+    pytest.fail("the first read was answered in time in all four tries: the machine is too loaded to time it out")
