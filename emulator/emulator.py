@@ -153,6 +153,8 @@ class Emulator:
         self._next_imu = self.physics.imu_period
         self._stop = threading.Event()
         self._step_lock = threading.Lock()
+        self._frozen = False
+        """Whether this emulator holds a freeze of the heap (``hardware_interface.realtime``), from start to stop."""
         self._t0: float | None = None
         """perf_counter() at emulated time 0 (realtime only)."""
         self._thread = None
@@ -173,7 +175,9 @@ class Emulator:
                 _SAVED_SWITCH_INTERVAL[0] = sys.getswitchinterval()
                 sys.setswitchinterval(min(_SAVED_SWITCH_INTERVAL[0], SWITCH_INTERVAL_S))
             _RUNNING.add(id(self))
-        realtime.freeze()  # its replies are timed: no full collector pass while it runs (hardware_interface.realtime)
+        if not self._frozen:  # its replies are timed: no full collector pass while it runs (realtime)
+            realtime.freeze()
+            self._frozen = True
         self.bus_server = BusServer(self.bank, self.fault_state, self.rng, self.tcp_port, self.protocol)
         if self.realtime:
             self.bus_server.before_packet = self._catch_up
@@ -206,7 +210,9 @@ class Emulator:
                 _RUNNING.discard(id(self))
                 if not _RUNNING:  # the last emulator of the process restores the interpreter's setting
                     sys.setswitchinterval(_SAVED_SWITCH_INTERVAL[0])
-                realtime.thaw()
+        if self._frozen:
+            self._frozen = False
+            realtime.thaw()
 
     def __enter__(self) -> "Emulator":
         self.start()
