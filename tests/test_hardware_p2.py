@@ -190,7 +190,8 @@ def test_the_current_guard_reads_x_series_currents_in_their_units_and_stops_the_
         result = _run(emu, tmp_path / "run", sets=["duration_s=3.0", "trajectory.duration_s=6",
                                                    "trajectory.path.length=0.7",
                                                    f"hardware.current_limit_fraction={fraction}",
-                                                   "hardware.current_limit_periods=2"])
+                                                   "hardware.current_limit_periods=2",
+                                                   "hardware.imu_timeout_periods=10"])  # the claim is the current guard
         torque = _torque(emu)
     finally:
         emu.stop()
