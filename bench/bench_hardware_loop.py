@@ -11,7 +11,7 @@ hardware station under a Simulator paced at real time, all in one arm session:
 1. the 1 ms latency model, a 5 ms bus period (200 Hz), computed torque in torque mode: each period one SYNC_WRITE
    of six goal torques and one BULK_READ of six status blocks, with the current register (35 bytes per servo, the
    torque-mode register read back) and without it (``hardware.read_current=false``: 8 bytes, and 35 for the one
-   servo whose torque mode the cycle reads back, in turn, ``bus_system.loop_read_requests``). Figures from
+   servo whose torque mode the cycle reads back, in turn, ``read_timing.loop_read_requests``). Figures from
    timing.csv's wall-clock periods: loop rate and p99 period jitter (issue 12 item 7: at least 200 Hz, p99 under
    2 ms; real-time deadlines, so absolute), beside a no-I/O baseline of the same Simulator pacing;
 2. the factory 16 ms adapter, on the bare pty (no sysfs to set it through): it must be refused before torque goes

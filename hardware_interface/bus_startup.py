@@ -14,8 +14,8 @@ from hardware_interface.bus_system import (
     Measurement,
     ServoLayout,
     measurement_from_raw,
-    read_request,
 )
+from hardware_interface.read_timing import read_request
 from models import control_table as ct
 from models.errors import IdseError
 from models.servo_tables import model_name

@@ -24,7 +24,7 @@ import numpy as np
 from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
 
 from hardware_interface.errors import BusTimeout, ChecksumError, PortGone, ServoError
-from hardware_interface.read_timing import read_blocks, read_wire_time_s, sample_offsets_s
+from hardware_interface.read_timing import loop_read_requests, read_wire_time_s, sample_offsets_s
 from hardware_interface.safety import Guards, HardwareSettings, Trip, WallClock, Watchdog
 from models import control_table as ct
 from models.configurations import locked_angle
@@ -188,45 +188,6 @@ def guard_current(layout: ServoLayout, m: Measurement, has: np.ndarray | None = 
     return out
 
 
-def read_request(layout: ServoLayout, current: bool = True) -> dict[int, list[str]]:
-    """The loop's read request: every powered servo's status block (its error bits reveal faults of held servos);
-    the current register (on Protocol 1.0 it stretches the block from 8 to 34 bytes) only of the active joints'
-    servos, and only with ``current``."""
-    return {sid: layout.table(sid).loop_names(current and sid in layout.ids) for sid in layout.powered}
-
-
-def loop_read_requests(layout: ServoLayout, current: bool, command_mode: str) -> list[dict[int, list[str]]]:
-    """The loop's read requests cycle after cycle: ``read_request``, and in a current-mode run each servo's mode
-    register where it can change while torque is on (Protocol 1.0: torque control mode, 70, RAM). Next to the block
-    (after the current register, 68-69) it is read every cycle; elsewhere it would stretch the block from 8 to 35
-    bytes, 1.6 ms for six servos at 1 Mbps, so each cycle reads it of one of those servos in turn. Returns the first
-    cycle's request (every servo's mode: the hand-over to torque mode is confirmed at once), then the turns (the
-    list repeats from its second entry); one request when nothing turns."""
-    request = read_request(layout, current)
-    checked = [sid for sid in layout.ids if layout.table(sid).mode_check is not None] \
-        if command_mode == "current" else []
-    if not checked:
-        return [request]
-
-    def with_mode(ids) -> dict[int, list[str]]:
-        return {sid: [*names, layout.table(sid).mode_check[0]] if sid in ids else names
-                for sid, names in request.items()}
-
-    tables = {sid: layout.table(sid) for sid in request}
-    length = {sid: block[2] for sid, block in zip(request, read_blocks(request, tables))}
-    extended = {sid: block[2] for sid, block in zip(request, read_blocks(with_mode(checked), tables))}
-    always = [sid for sid in checked if extended[sid] - length[sid] <= 1]
-    turns = [sid for sid in checked if sid not in always]
-    return [with_mode(checked)] + [with_mode([*always, sid]) for sid in turns] if turns else [with_mode(checked)]
-
-
-def longest_request(requests: list[dict[int, list[str]]], layout: ServoLayout) -> dict[int, list[str]]:
-    """Of ``loop_read_requests``' turns (the first cycle's apart), the one with the most status bytes: what the
-    start-up's bus-cycle measurement reads, as the loop's cycle at its longest (the first cycle is a one-off)."""
-    turns = requests[1:] or requests
-    return max(turns, key=lambda r: read_wire_time_s(r, 1e6, layout))
-
-
 class _Stopped(Exception):
     """Leaves a cycle that has stopped the run (its trip is set, torque is off)."""
 
@@ -272,9 +233,12 @@ class ServoBusSystem(LeafSystem):
         self._requests = loop_read_requests(layout, settings.read_current, command_mode)
         """The cycles' read requests in turn (``loop_read_requests``): in current mode torque mode must stay on, read
         back from the first cycle (the hand-over's, which writes it before its BULK_READ) on."""
+        self._mode_checks = [[(sid, *layout.table(sid).mode_check) for sid, names in r.items()
+                              if layout.table(sid).mode_check is not None and layout.table(sid).mode_check[0] in names]
+                             for r in self._requests]
+        """Per request: (id, register, value in torque mode) of each mode register it reads back."""
         self._turn = 0
         """Index in ``_requests`` of the next cycle's read (the next after each valid read)."""
-        self._request = self._requests[0]
         self._timing_of_reads({})
         self._has_current = current_mask(layout)
         self._wall0: float | None = None
@@ -309,7 +273,7 @@ class ServoBusSystem(LeafSystem):
     def set_return_delays(self, delays: dict[int, float]) -> None:
         """Each powered servo's return delay in s (read at start-up, ``bus_startup.return_delays_s``): their sum
         stretches each read's timeout, and they place each joint's measurement in time (``sample_offsets_s``)."""
-        self.return_delay_s = float(sum(delays.get(sid, 0.0) for sid in self._request))
+        self.return_delay_s = float(sum(delays.get(sid, 0.0) for sid in self._requests[0]))
         self._timing_of_reads(delays)
 
     def _timing_of_reads(self, delays: dict[int, float]) -> None:
@@ -317,10 +281,9 @@ class ServoBusSystem(LeafSystem):
         (the first cycle's apart), which differ by the mode register of one servo (at most 0.27 ms at 1 Mbps)."""
         baud = getattr(self.bus, "baud", 1_000_000)
         fast_ids = getattr(self.bus, "fast_ids", None)  # start-up may have turned Fast Sync Read on since built
-        self._fast = bool(fast_ids) and set(self._request) <= set(fast_ids)
+        self._fast = bool(fast_ids) and set(self._requests[0]) <= set(fast_ids)
         self._wires_s = [read_wire_time_s(r, baud, self.layout, self._fast) for r in self._requests]
         """s on the wire of the status packets one BULK_READ of each of ``_requests`` returns."""
-        self._read_wire_s = self._wires_s[self._turn]
         turns = self._requests[1:] or self._requests
         self.sample_offsets_s = np.mean([sample_offsets_s(self.layout, r, baud, delays, self._fast) for r in turns],
                                         axis=0)
@@ -379,7 +342,8 @@ class ServoBusSystem(LeafSystem):
         timer (the port handler adds both), but never less than ``bus_timeout_s`` plus the servos' return delays."""
         attempts = self.settings.retries + 1
         latency_s = getattr(getattr(self.bus, "port", None), "latency_ms", 0.0) / 1000.0
-        share = (self.settings.cycle_budget * self.period_s - elapsed_s) / attempts - self._read_wire_s - latency_s
+        wire_s = self._wires_s[self._turn]  # this cycle's read
+        share = (self.settings.cycle_budget * self.period_s - elapsed_s) / attempts - wire_s - latency_s
         return max(self.settings.bus_timeout_s + self.return_delay_s, share)
 
     def _bulk_read(self, start: float) -> dict:
@@ -392,7 +356,6 @@ class ServoBusSystem(LeafSystem):
         saved = bus.retries, getattr(port, "timeout_ms", None)
         bus.retries = 0
         budget = self.settings.cycle_budget * self.period_s
-        self._read_wire_s = self._wires_s[self._turn]
         if saved[1] is not None:
             port.timeout_ms = 1000.0 * self.read_margin_s(time.monotonic() - start)
         try:
@@ -416,12 +379,7 @@ class ServoBusSystem(LeafSystem):
 
     def _left_torque_mode(self, raw: dict) -> list[int]:
         """The servos whose mode register this cycle read back, and not as torque mode."""
-        off = []
-        for sid, names in self._requests[self._turn].items():
-            check = self.layout.table(sid).mode_check
-            if check is not None and check[0] in names and raw[sid][check[0]] != check[1]:
-                off.append(sid)
-        return off
+        return [sid for sid, name, value in self._mode_checks[self._turn] if raw[sid][name] != value]
 
     def _stats(self) -> tuple[int, int, int]:
         s = self.bus.stats

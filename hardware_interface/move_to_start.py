@@ -22,9 +22,9 @@ from hardware_interface.bus_system import (
     ServoBusSystem,
     ServoLayout,
     measurement_from_raw,
-    read_request,
     servo_layout,
 )
+from hardware_interface.read_timing import read_request
 from models.errors import IdseError
 from models.units import deg, rad
 

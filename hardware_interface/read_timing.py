@@ -1,5 +1,6 @@
-"""Wire timing of the loop's one read of the servos, on either protocol (``hardware_interface.codec``): each servo's
-contiguous block, the status packets' time on the wire, and the instant each joint's servo answers in a cycle.
+"""The loop's one read of the servos, on either protocol (``hardware_interface.codec``): what each cycle asks of
+each servo (``read_request``, ``loop_read_requests``), each servo's contiguous block, the status packets' time on
+the wire, and the instant each joint's servo answers in a cycle.
 """
 
 from typing import TYPE_CHECKING
@@ -57,3 +58,42 @@ def sample_offsets_s(layout: "ServoLayout", request: dict[int, list[str]], baud:
         at[sid] = elapsed
         elapsed += wire_time_s(length, baud)
     return np.array([at[sid] for sid in layout.ids])
+
+
+def read_request(layout: "ServoLayout", current: bool = True) -> dict[int, list[str]]:
+    """The loop's read request: every powered servo's status block (its error bits reveal faults of held servos);
+    the current register (on Protocol 1.0 it stretches the block from 8 to 34 bytes) only of the active joints'
+    servos, and only with ``current``."""
+    return {sid: layout.table(sid).loop_names(current and sid in layout.ids) for sid in layout.powered}
+
+
+def loop_read_requests(layout: "ServoLayout", current: bool, command_mode: str) -> list[dict[int, list[str]]]:
+    """The loop's read requests cycle after cycle: ``read_request``, and in a current-mode run each servo's mode
+    register where it can change while torque is on (Protocol 1.0: torque control mode, 70, RAM). Next to the block
+    (after the current register, 68-69) it is read every cycle; elsewhere it would stretch the block from 8 to 35
+    bytes, 1.6 ms for six servos at 1 Mbps, so each cycle reads it of one of those servos in turn. Returns the first
+    cycle's request (every servo's mode: the hand-over to torque mode is confirmed at once), then the turns (the
+    list repeats from its second entry); one request when nothing turns."""
+    request = read_request(layout, current)
+    checked = [sid for sid in layout.ids if layout.table(sid).mode_check is not None] \
+        if command_mode == "current" else []
+    if not checked:
+        return [request]
+
+    def with_mode(ids) -> dict[int, list[str]]:
+        return {sid: [*names, layout.table(sid).mode_check[0]] if sid in ids else names
+                for sid, names in request.items()}
+
+    tables = {sid: layout.table(sid) for sid in request}
+    length = {sid: block[2] for sid, block in zip(request, read_blocks(request, tables))}
+    extended = {sid: block[2] for sid, block in zip(request, read_blocks(with_mode(checked), tables))}
+    always = [sid for sid in checked if extended[sid] - length[sid] <= 1]
+    turns = [sid for sid in checked if sid not in always]
+    return [with_mode(checked)] + [with_mode([*always, sid]) for sid in turns] if turns else [with_mode(checked)]
+
+
+def longest_request(requests: list[dict[int, list[str]]], layout: "ServoLayout") -> dict[int, list[str]]:
+    """Of ``loop_read_requests``' turns (the first cycle's apart), the one with the most status bytes: what the
+    start-up's bus-cycle measurement reads, as the loop's cycle at its longest (the first cycle is a one-off)."""
+    turns = requests[1:] or requests
+    return max(turns, key=lambda r: read_wire_time_s(r, 1e6, layout))

@@ -56,9 +56,9 @@ class StartupChecks:
 
     def bus_cycle(self, bus, layout, command_mode: str) -> None:
         """A few cycles as the loop runs them (goals of every powered servo at its present position, the loop's
-        BULK_READ at its longest, ``bus_system.longest_request``), refused when the median does not fit in the cycle
+        BULK_READ at its longest, ``read_timing.longest_request``), refused when the median does not fit in the cycle
         budget of the period."""
-        from hardware_interface.bus_system import longest_request, loop_read_requests
+        from hardware_interface.read_timing import longest_request, loop_read_requests
 
         request = longest_request(loop_read_requests(layout, self.settings.read_current, command_mode), layout)
         if self.usb is not None and hasattr(bus, "set_usb_latency"):  # each read's timeout allows the adapter's timer

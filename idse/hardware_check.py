@@ -164,7 +164,7 @@ def _configuration(bus, params, settings, ids, report: CheckReport) -> None:
 
 def _cycle(bus, layout, settings, period_s: float, command_mode, report: CheckReport) -> None:
     from hardware_interface.bus_cycle import measure_cycle, present_goals
-    from hardware_interface.bus_system import longest_request, loop_read_requests
+    from hardware_interface.read_timing import longest_request, loop_read_requests
 
     request = longest_request(loop_read_requests(layout, settings.read_current, command_mode), layout)
     if bus.protocol == 2 and settings.fast_sync_read:

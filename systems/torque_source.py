@@ -99,8 +99,7 @@ def merge_commands(builder: DiagramBuilder, n: int, servoed: np.ndarray, torque:
     torque-source joints' entries."""
     widths = ([len(servoed)] if servo_command is not None else []) + [len(torque)]
     rows = np.concatenate([servoed, torque]) if servo_command is not None else torque
-    place = np.zeros((n, sum(widths)))
-    place[rows, np.arange(len(rows))] = 1.0
+    place = selector(rows, n).T  # entry k of the stacked vector to joint rows[k]
     mux = builder.AddNamedSystem("command_merge", Multiplexer(widths))
     if servo_command is not None:
         builder.Connect(servo_command, mux.get_input_port(0))
@@ -124,8 +123,7 @@ def add_split_actuators(builder: DiagramBuilder, handles, servoed: np.ndarray, t
     n = len(handles.joint_names)
     m = len(servoed)
     pick_torque = builder.AddNamedSystem("torque_source", MatrixGain(selector(torque, n)))
-    place = np.zeros((n, m + len(torque)))
-    place[np.concatenate([servoed, torque]).astype(int), np.arange(m + len(torque))] = 1.0
+    place = selector(np.concatenate([servoed, torque]).astype(int), n).T
     actuation = builder.AddNamedSystem("joint_actuation", MatrixGain(actuation_matrix(handles) @ place))
     out: dict = {"targets": [pick_torque.get_input_port()], "servo": None, "torque": pick_torque.get_output_port()}
     if m:
@@ -137,8 +135,7 @@ def add_split_actuators(builder: DiagramBuilder, handles, servoed: np.ndarray, t
         builder.Connect(ports.output("torque"), mux.get_input_port(0))
         builder.Connect(pick_torque.get_output_port(), mux.get_input_port(1))
         builder.Connect(mux.get_output_port(), actuation.get_input_port())
-        spread = np.zeros((n, m))
-        spread[servoed, np.arange(m)] = 1.0
+        spread = selector(servoed, n).T
         for name, port in (("current", "current"), ("voltage", voltage)):
             gain = builder.AddNamedSystem(f"{name}_by_joint", MatrixGain(spread))
             builder.Connect(ports.output(port), gain.get_input_port())

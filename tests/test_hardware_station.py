@@ -185,7 +185,7 @@ def _blocks(request, layout):
 
 
 def test_a_current_mode_loop_reads_every_torque_mode_first_then_one_servo_a_cycle_without_the_current_register():
-    from hardware_interface.bus_system import longest_request, loop_read_requests
+    from hardware_interface.read_timing import longest_request, loop_read_requests
 
     params = load_parameters("spatial6")
     layout = servo_layout(params, active_joint_names(params))

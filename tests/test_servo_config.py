@@ -208,7 +208,8 @@ def test_a_write_of_the_low_byte_alone_changes_that_byte_and_keeps_the_high_one(
 
 
 def test_the_current_guard_of_a_servo_without_a_current_register_works_from_its_present_load():
-    from hardware_interface.bus_system import Measurement, guard_current, read_request, servo_layout
+    from hardware_interface.bus_system import Measurement, guard_current, servo_layout
+    from hardware_interface.read_timing import read_request
     from hardware_interface.safety import Guards, HardwareSettings
     from models.configurations import load_parameters
 

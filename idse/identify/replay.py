@@ -62,10 +62,11 @@ class Replay:
     """One run's replay diagram for one structural model (``params`` with its motor constants, ``delays``)."""
 
     def __init__(self, run: RunData, params: ArmParameters, delays: dict[str, int], smooth: bool = False) -> None:
-        from models.parameters import torque_source_joints
+        from models.parameters import servoed_joints
+        from systems.torque_source import joint_split
 
-        unservoed = set(torque_source_joints(params, run.joints))  # driven by their logged torques (N m)
-        self._servoed = [k for k, j in enumerate(run.joints) if j not in unservoed]
+        self._servoed = joint_split(params, run.joints)[0]  # the others are driven by their logged torques (N m)
+        self._servoed_names = list(servoed_joints(params, run.joints))
         self.run, self.params, self.smooth = run, params, smooth
         self.scenario = replay_scenario(run.scenario, delays, float(run.t[-1]))
         registers = run.firmware_registers
@@ -91,7 +92,7 @@ class Replay:
         self._built_viscous = {j: params.joints[j].viscous_friction for j in run.joints}
         from systems.motor import servos_for_joints
 
-        self.servos = servos_for_joints(params, [run.joints[k] for k in self._servoed])
+        self.servos = servos_for_joints(params, self._servoed_names)
 
     def simulate(self, params: ArmParameters) -> Prediction:
         """Replay the run with the context parameters of ``params`` (same structure as the build)."""
@@ -143,7 +144,7 @@ class Replay:
             visc = params.joints[j].viscous_friction
             plant.GetJointByName(j).SetDamping(pctx, self._built_damping[j] - self._built_viscous[j] + visc)
         source = self.station.friction_source
-        value = friction_values(params, [self.run.joints[k] for k in self._servoed]).ravel()  # the servos' own
+        value = friction_values(params, self._servoed_names).ravel()  # the servos' own
         source.get_mutable_source_value(source.GetMyMutableContextFromRoot(root)).SetFromVector(value)
 
     def _base_velocity(self, pctx, base0: np.ndarray, qd0: np.ndarray) -> np.ndarray:

@@ -94,7 +94,7 @@ def read_run(path: str | Path, params_file: str | None = None) -> RunData:
     from diagrams.scenario import load_scenario
     from idse.analysis.metrics import read_run_folder
     from models.configurations import load_parameters
-    from models.parameters import torque_source_joints
+    from models.parameters import servoed_joints
 
     p = Path(path)
     folder = read_run_folder(p)
@@ -129,8 +129,7 @@ def read_run(path: str | Path, params_file: str | None = None) -> RunData:
         if not np.isfinite(log[f"q_{j}"][0]):
             raise IdseError(f"{p}: q_{j} is not finite in the first row: the start state is unknown")
     command_mode = command_mode_of(scenario, len(joints))
-    unservoed = set(torque_source_joints(params, joints))  # their commands are torques: no firmware to replay
-    servoed = [j for j in joints if j not in unservoed]
+    servoed = list(servoed_joints(params, joints))  # the others' commands are torques: no firmware to replay
     registers = firmware_registers_of(folder.summary, servoed) if command_mode == "position" else None
     if command_mode == "position" and registers is None:
         raise IdseError(f"{p}: summary.json gives no firmware registers (firmware_registers or servo_registers) of "
